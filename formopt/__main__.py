@@ -1,0 +1,5 @@
+"""``python -m formopt``."""
+
+from formopt.cli import main
+
+raise SystemExit(main())

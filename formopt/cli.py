@@ -1,0 +1,123 @@
+"""The ``formopt`` command line: parse, dispatch, map errors to exit codes.
+
+The argument contract lives here in one place (docs/cli.md); each command's work is
+in :mod:`formopt.commands`, imported lazily so ``formopt --help`` stays fast.
+Exit codes: 0 success, 2 bad input (one line on stderr), 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from formopt.exceptions import FormoptError
+
+__all__ = ["main", "build_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (the stable contract of DESIGN.md)."""
+    parser = _Parser(
+        prog="formopt",
+        description="Certified obstacle avoidance in formation (Ögren & Leonard, ICRA 2003).",
+    )
+    from formopt import __version__
+
+    parser.add_argument("--version", action="version", version=f"formopt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("certify", help="certified uncertainty regions from gains and a tree")
+    p.add_argument("formation", metavar="FORMATION.toml")
+    p.add_argument(
+        "--method", choices=("paper", "lemma", "ellipsoid", "exact"), default="exact",
+        help="certification method (default: exact)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    p = sub.add_parser("flo", help="formation-leader obstacle map of a map and a formation")
+    p.add_argument("map", metavar="MAP")
+    p.add_argument("--formation", required=True, metavar="FORMATION.toml")
+    p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
+                   default="exact", help="certification method for the regions (default: exact)")
+    p.add_argument("--resolution", type=float, default=None,
+                   help="cell size in m for a plain PNG map")
+    p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    p = sub.add_parser("navfn", help="navigation function to a goal")
+    p.add_argument("map", metavar="MAP")
+    p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"))
+    p.add_argument("--formation", metavar="F.toml",
+                   help="plan for the formation's leader in its FLO (default: a point robot)")
+    p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
+                   default="exact", help="certification method with --formation")
+    p.add_argument("--metric", choices=("octile", "euclidean"), default="octile",
+                   help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
+    p.add_argument("--resolution", type=float, default=None,
+                   help="cell size in m for a plain PNG map")
+    p.add_argument("--out", metavar="nf.npz|nf.png", help="write the NF (npz arrays or figure)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    p = sub.add_parser("run", help="simulate a scenario in closed loop")
+    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,
+                   help="override the scenario's planner kind")
+    p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
+    p.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+
+    p = sub.add_parser("compare", help="discrete vs continuous (and classic) on one scenario")
+    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p.add_argument("--out", metavar="DIR", help="write per-planner outputs and figures")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON on stdout")
+
+    p = sub.add_parser("paper", help="reproduce the paper's Section IV example end to end")
+    p.add_argument("--out", metavar="DIR", default="paper-output",
+                   help="output directory (default: paper-output)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``formopt`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        module = importlib.import_module(f"formopt.commands.{args.command}")
+        return int(module.run(args) or 0)
+    except FormoptError as exc:
+        sys.stderr.write(f"formopt {args.command}: error: {_one_line(str(exc))}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("formopt: interrupted\n")
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # noqa: BLE001 -- an internal error: exit 1, keep the trace.
+        import traceback
+
+        traceback.print_exc()
+        sys.stderr.write(f"formopt {args.command}: internal error: {_one_line(str(exc))}\n")
+        return 1
+
+
+def _one_line(message: str) -> str:
+    return " ".join(message.split())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
