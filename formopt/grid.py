@@ -3,17 +3,34 @@
 Conventions (``docs/conventions.md``): ``occupied[row, col]``, row 0 is the **bottom**
 row, y grows with the row index. Cell ``(row, col)`` covers
 ``[x0 + col·h, x0 + (col+1)·h] × [y0 + row·h, y0 + (row+1)·h]``.
+
+Loaders (``docs/guide/maps.md``): ROS map_server YAML + PGM/PNG, plain images, Moving AI
+``.map`` and ``.npz``; :func:`load_map` dispatches on the suffix.
 """
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from formopt.exceptions import MapError
 
-__all__ = ["OccupancyGrid"]
+__all__ = [
+    "OccupancyGrid",
+    "load_map",
+    "load_ros_yaml",
+    "load_image",
+    "load_movingai",
+    "load_npz",
+    "save_npz",
+    "MOVINGAI_PASSABLE",
+    "MOVINGAI_BLOCKED",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,3 +152,347 @@ class OccupancyGrid:
             self.origin_xy,
             self.unknown if unknown is None else unknown,
         )
+
+
+# --- loaders -----------------------------------------------------------------------
+MOVINGAI_PASSABLE = frozenset(".GS")
+MOVINGAI_BLOCKED = frozenset("@OTW")
+_IMAGE_SUFFIXES = (".png", ".pgm", ".ppm", ".pnm", ".bmp", ".jpg", ".jpeg", ".tif", ".tiff")
+_MODES = ("trinary", "scale", "raw")
+
+
+def load_map(path: str | Path, resolution_m: float | None = None) -> OccupancyGrid:
+    """Load a map file, dispatching on its suffix.
+
+    ``.yaml``/``.yml`` (ROS map_server), an image (``.png``, ``.pgm``...; needs
+    ``resolution_m``), ``.map`` (Moving AI, 1 m cells) or ``.npz``
+    (see :func:`save_npz`). Raises :class:`MapError` with one line.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        return load_ros_yaml(p)
+    if suffix == ".map":
+        return load_movingai(p)
+    if suffix == ".npz":
+        return load_npz(p)
+    if suffix in _IMAGE_SUFFIXES:
+        if resolution_m is None:
+            raise MapError(
+                f"map {p}: a plain image needs a cell size (--resolution H, in m), got none"
+            )
+        return load_image(p, resolution_m)
+    raise MapError(
+        f"map {p}: expected a .yaml, .yml, .png, .pgm, .map or .npz file, got {p.suffix!r}"
+    )
+
+
+def _positive_resolution(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise MapError(f"{where}: expected a positive number for the resolution, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise MapError(f"{where}: expected a positive finite resolution, got {value!r}")
+    return float(value)
+
+
+def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel brightness in [0, 1] and opacity mask, image row 0 at the top.
+
+    As map_server (nav2 ``map_io.cpp``): colour channels are averaged; in trinary mode
+    an alpha channel is averaged in too; in scale mode a non-opaque pixel is unknown.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            img.load()
+            im = img
+            if im.mode == "P":
+                im = im.convert("RGBA" if "transparency" in im.info else "RGB")
+            elif im.mode == "1":
+                im = im.convert("L")
+            elif im.mode == "PA":
+                im = im.convert("RGBA")
+            elif im.mode == "CMYK":
+                im = im.convert("RGB")
+            arr = np.asarray(im)
+            bands = im.getbands()
+            pil_mode = im.mode
+    except FileNotFoundError:
+        raise MapError(f"map image {path}: expected an existing file, got none") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+        raise MapError(f"map image {path}: expected a readable image, got {exc}") from None
+    if pil_mode.startswith("I;16") or pil_mode == "I":
+        full = 65535.0
+    elif arr.dtype == np.uint8:
+        full = 255.0
+    else:
+        raise MapError(f"map image {path}: expected 8- or 16-bit pixels, got mode {pil_mode!r}")
+    arr = arr.astype(np.float64)
+    if arr.ndim == 2:
+        arr = arr[..., None]
+    if arr.ndim != 3 or arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise MapError(f"map image {path}: expected a 2-D image, got shape {arr.shape}")
+    has_alpha = "A" in bands
+    if has_alpha:
+        alpha = arr[..., bands.index("A")]
+        colour = [arr[..., i] for i, b in enumerate(bands) if b != "A"]
+    else:
+        alpha = np.full(arr.shape[:2], full)
+        colour = [arr[..., i] for i in range(arr.shape[2])]
+    if len(colour) == 1:  # map_server reads grey as R = G = B
+        colour = colour * 3
+    channels = list(colour)
+    if mode == "trinary" and has_alpha:
+        channels.append(alpha)
+    shade = np.sum(channels, axis=0) / len(channels) / full
+    return shade, alpha == full
+
+
+def _classify(
+    shade: np.ndarray,
+    opaque: np.ndarray,
+    *,
+    mode: str,
+    negate: bool,
+    occupied_thresh: float,
+    free_thresh: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(occupied, unknown)`` in image orientation, map_server's rule per mode."""
+    if mode == "raw":
+        # map_server stores round(shade·255) as the cell value, 0..100 valid; the boolean
+        # grid thresholds that value, read as a probability, like the other modes.
+        value = np.round(shade * 255.0)
+        valid = value <= 100
+        occ = valid & (value / 100.0 > occupied_thresh)
+        free = valid & (value / 100.0 < free_thresh)
+        return occ, ~(occ | free)
+    p = shade if negate else 1.0 - shade
+    occ = occupied_thresh < p
+    free = p < free_thresh
+    if mode == "scale":
+        # Cells between the thresholds get a graded value in map_server; a boolean grid
+        # cannot hold it, so they stay unknown (free for the NF, occupied for safety).
+        occ &= opaque
+        free &= opaque
+    return occ, ~(occ | free)
+
+
+def _thresholds(occupied_thresh: Any, free_thresh: Any, where: str) -> tuple[float, float]:
+    for name, v in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
+            raise MapError(f"{where}: expected {name} a number in [0, 1], got {v!r}")
+    if free_thresh > occupied_thresh:
+        raise MapError(
+            f"{where}: expected free_thresh <= occupied_thresh, got {free_thresh} > "
+            f"{occupied_thresh}"
+        )
+    return float(occupied_thresh), float(free_thresh)
+
+
+def load_image(
+    path: str | Path,
+    resolution_m: float,
+    origin_xy: tuple[float, float] = (0.0, 0.0),
+    *,
+    negate: bool = False,
+    occupied_thresh: float = 0.65,
+    free_thresh: float = 0.196,
+    mode: str = "trinary",
+) -> OccupancyGrid:
+    """Load a plain image as a map (dark = occupied), with map_server's rule.
+
+    Parameters
+    ----------
+    path : path to an image Pillow reads (PNG, PGM...).
+    resolution_m : cell size, m.
+    origin_xy : world position of the lower-left corner of the lower-left pixel, m.
+    negate, occupied_thresh, free_thresh, mode : as in a map_server YAML file.
+    """
+    p = Path(path)
+    where = f"map image {p}"
+    h = _positive_resolution(resolution_m, where)
+    occ_t, free_t = _thresholds(occupied_thresh, free_thresh, where)
+    if mode not in _MODES:
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {mode!r}")
+    shade, opaque = _read_shade(p, mode)
+    occ, unk = _classify(
+        shade, opaque, mode=mode, negate=bool(negate), occupied_thresh=occ_t, free_thresh=free_t
+    )
+    # Image row 0 is the top of the map; grid row 0 is the bottom.
+    return OccupancyGrid(occ[::-1], h, origin_xy, unk[::-1])
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    import yaml
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MapError(f"map {path}: expected an existing file, got none") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapError(f"map {path}: expected a readable UTF-8 YAML file, got {exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        msg = " ".join(str(exc).split())
+        raise MapError(f"map {path}: expected valid YAML, got a syntax error: {msg}") from None
+    if not isinstance(data, dict):
+        raise MapError(
+            f"map {path}: expected a YAML mapping with image, resolution, origin..., "
+            f"got {type(data).__name__}"
+        )
+    return data
+
+
+def load_ros_yaml(path: str | Path) -> OccupancyGrid:
+    """Load a ROS map_server map: a YAML file and the PGM/PNG image it names.
+
+    Keys as nav2 ``loadMapYaml`` requires them: ``image``, ``resolution``, ``origin``
+    ``[x, y, yaw]``, ``negate``, ``occupied_thresh``, ``free_thresh``; ``mode``
+    (``trinary`` by default, ``scale``, ``raw``). A relative image path is taken from
+    the YAML file's folder. The origin yaw is not representable in an axis-aligned grid
+    and is ignored with a warning (as nav2's costmap does). Unknown extra keys are
+    ignored, as map_server does.
+    """
+    p = Path(path)
+    where = f"map {p}"
+    data = _read_yaml(p)
+    for key in ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"):
+        if key not in data:
+            raise MapError(f"{where}: expected the key {key!r}, got keys {sorted(data)}")
+    image = data["image"]
+    if not isinstance(image, str) or not image:
+        raise MapError(f"{where}: expected image to be a file name, got {image!r}")
+    h = _positive_resolution(data["resolution"], where)
+    origin = data["origin"]
+    if (
+        not isinstance(origin, list | tuple)
+        or len(origin) != 3
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)
+        or not all(math.isfinite(v) for v in origin)
+    ):
+        raise MapError(f"{where}: expected origin [x, y, yaw] (3 finite numbers), got {origin!r}")
+    negate = data["negate"]
+    if negate not in (0, 1) or isinstance(negate, float):
+        raise MapError(f"{where}: expected negate 0 or 1, got {negate!r}")
+    mode = data.get("mode", "trinary")
+    if not isinstance(mode, str) or mode.lower() not in _MODES:
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {mode!r}")
+    occ_t, free_t = _thresholds(data["occupied_thresh"], data["free_thresh"], where)
+    if origin[2] != 0:
+        warnings.warn(
+            f"{where}: origin yaw {origin[2]} ignored (grids are axis-aligned)", stacklevel=2
+        )
+    img_path = Path(image)
+    if not img_path.is_absolute():
+        img_path = p.parent / img_path
+    return load_image(
+        img_path,
+        h,
+        (float(origin[0]), float(origin[1])),
+        negate=bool(negate),
+        occupied_thresh=occ_t,
+        free_thresh=free_t,
+        mode=mode.lower(),
+    )
+
+
+def load_movingai(path: str | Path) -> OccupancyGrid:
+    """Load a Moving AI ``.map`` file: 1 m cells, origin (0, 0).
+
+    Passable ``.``, ``G``, ``S``; blocked ``@``, ``O``, ``T``, ``W``. A ``.scen``
+    coordinate ``(x, y)`` (y counted from the top line) is cell
+    ``(row, col) = (height - 1 - y, x)``, centre ``(x + 0.5, height - y - 0.5)``.
+    """
+    p = Path(path)
+    where = f"map {p}"
+    try:
+        lines = p.read_text(encoding="ascii").splitlines()
+    except FileNotFoundError:
+        raise MapError(f"{where}: expected an existing file, got none") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapError(f"{where}: expected a readable ASCII Moving AI map, got {exc}") from None
+    header: dict[str, str] = {}
+    i = 0
+    while i < len(lines) and lines[i].strip().lower() != "map":
+        parts = lines[i].split()
+        if len(parts) != 2:
+            raise MapError(
+                f"{where}: expected a Moving AI header line 'type|height|width VALUE', "
+                f"got {lines[i][:40]!r} on line {i + 1}"
+            )
+        header[parts[0].lower()] = parts[1]
+        i += 1
+    try:
+        rows, cols = int(header["height"]), int(header["width"])
+    except (KeyError, ValueError):
+        raise MapError(
+            f"{where}: expected a Moving AI header with height, width and 'map', got {header}"
+        ) from None
+    body = [ln.rstrip("\r") for ln in lines[i + 1 :]]
+    while body and not body[-1]:
+        body.pop()
+    if rows < 1 or cols < 1 or len(body) != rows:
+        raise MapError(f"{where}: expected {rows} map lines after 'map', got {len(body)}")
+    bad = next((k for k, ln in enumerate(body) if len(ln) != cols), None)
+    if bad is not None:
+        raise MapError(
+            f"{where}: expected {cols} characters on map line {bad + 1}, got {len(body[bad])}"
+        )
+    chars = np.frombuffer("".join(body).encode("ascii"), dtype=np.uint8).reshape(rows, cols)
+    known = np.frombuffer("".join(sorted(MOVINGAI_PASSABLE | MOVINGAI_BLOCKED)).encode(), np.uint8)
+    unknown_chars = set(np.unique(chars[~np.isin(chars, known)]).tobytes().decode("ascii"))
+    if unknown_chars:
+        raise MapError(
+            f"{where}: expected only the characters .GS@OTW, got {''.join(sorted(unknown_chars))!r}"
+        )
+    blocked = np.isin(chars, np.frombuffer("".join(sorted(MOVINGAI_BLOCKED)).encode(), np.uint8))
+    return OccupancyGrid(blocked[::-1], 1.0, (0.0, 0.0))
+
+
+def load_npz(path: str | Path) -> OccupancyGrid:
+    """Load a grid saved by :func:`save_npz` (arrays ``occupied``, optional ``unknown``,
+    ``resolution``, ``origin``); ``flo --out`` files load too."""
+    p = Path(path)
+    where = f"map {p}"
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise MapError(f"{where}: expected an existing file, got none") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise MapError(f"{where}: expected a readable .npz archive, got {exc}") from None
+    for key in ("occupied", "resolution", "origin"):
+        if key not in arrays:
+            raise MapError(f"{where}: expected the array {key!r}, got {sorted(arrays)}")
+    occ = arrays["occupied"]
+    if occ.ndim != 2 or occ.dtype.kind not in "biu":
+        raise MapError(
+            f"{where}: expected 'occupied' a 2-D bool array, got {occ.dtype} {occ.shape}"
+        )
+    res = arrays["resolution"]
+    origin = arrays["origin"]
+    if res.size != 1 or origin.shape != (2,):
+        raise MapError(
+            f"{where}: expected a scalar 'resolution' and a 2-vector 'origin', got shapes "
+            f"{res.shape} and {origin.shape}"
+        )
+    unknown = arrays.get("unknown")
+    return OccupancyGrid(
+        occ.astype(bool),
+        _positive_resolution(float(res.reshape(())), where),
+        (float(origin[0]), float(origin[1])),
+        None if unknown is None else unknown.astype(bool),
+    )
+
+
+def save_npz(path: str | Path, grid: OccupancyGrid) -> None:
+    """Write ``grid`` as arrays ``occupied``, ``unknown``, ``resolution``, ``origin``."""
+    np.savez_compressed(
+        Path(path),
+        occupied=grid.occupied,
+        unknown=grid.unknown,
+        resolution=np.float64(grid.resolution_m),
+        origin=np.asarray(grid.origin_xy, dtype=np.float64),
+    )
