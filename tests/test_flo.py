@@ -1,0 +1,333 @@
+"""Tests of formopt.flo against brute-force continuous geometry and hand-made cases."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from formopt.exceptions import FormoptError, MapError
+from formopt.flo import (
+    CellSpans,
+    Disc,
+    boundary_tolerance,
+    leader_obstacles,
+    regions_from_certificate,
+)
+from formopt.grid import OccupancyGrid
+
+# --- brute-force geometry (independent of the kernel formula) ------------------------
+
+
+def _unsafe_points(grid: OccupancyGrid, discs, pts: np.ndarray) -> np.ndarray:
+    """Whether leader points ``pts`` (m, 2) put some disc on an occupied square or off the map.
+
+    Exact point-to-square distances; closed sets, touching = unsafe.
+    """
+    h = grid.resolution_m
+    x0, x1, y0, y1 = grid.extent
+    occ_r, occ_c = np.nonzero(grid.occupied | grid.unknown)
+    sq_x0 = grid.origin_xy[0] + occ_c * h
+    sq_y0 = grid.origin_xy[1] + occ_r * h
+    bad = np.zeros(len(pts), dtype=bool)
+    for d in discs:
+        q = pts + np.asarray(d.center)
+        rho = d.radius
+        margin = np.minimum.reduce([q[:, 0] - x0, x1 - q[:, 0], q[:, 1] - y0, y1 - q[:, 1]])
+        bad |= margin <= rho
+        if sq_x0.size:
+            gx = np.maximum(0.0, np.maximum(sq_x0[None] - q[:, :1], q[:, :1] - (sq_x0[None] + h)))
+            gy = np.maximum(0.0, np.maximum(sq_y0[None] - q[:, 1:], q[:, 1:] - (sq_y0[None] + h)))
+            bad |= (gx**2 + gy**2 <= rho**2).any(axis=1)
+    return bad
+
+
+def _exact_witness(grid: OccupancyGrid, discs, a: int, b: int) -> bool:
+    """Whether some leader point of closed cell ``(a, b)`` is unsafe, by exact geometry.
+
+    For each robot and each obstacle square (and each map side) the candidate is the point
+    of the cell closest to it; it is checked in exact rational arithmetic, allowing the
+    documented boundary tolerance.
+    """
+    h = Fraction(grid.resolution_m)
+    ox, oy = (Fraction(v) for v in grid.origin_xy)
+    lx0, ly0 = ox + b * h, oy + a * h
+    x_min, y_min = ox, oy
+    x_max, y_max = ox + grid.cols * h, oy + grid.rows * h
+    occ_r, occ_c = np.nonzero(grid.occupied | grid.unknown)
+
+    def clip(v, lo, hi):
+        return min(max(v, lo), hi)
+
+    for d in discs:
+        dx, dy = (Fraction(v) for v in d.center)
+        rho = Fraction(d.radius) + Fraction(
+            boundary_tolerance(grid.resolution_m, d.center, d.radius)
+        )
+        # Map sides: the leader point pushing the robot furthest out.
+        if (
+            min(lx0 + dx - x_min, x_max - (lx0 + h + dx), ly0 + dy - y_min, y_max - (ly0 + h + dy))
+            <= rho
+        ):
+            return True
+        for r, c in zip(occ_r.tolist(), occ_c.tolist(), strict=True):
+            qx0, qy0 = ox + c * h, oy + r * h
+            # Closest point of the cell (moved by D) to the square, per axis.
+            px = (
+                clip(qx0 - dx, lx0, lx0 + h) if qx0 - dx > lx0 else clip(qx0 + h - dx, lx0, lx0 + h)
+            )
+            py = (
+                clip(qy0 - dy, ly0, ly0 + h) if qy0 - dy > ly0 else clip(qy0 + h - dy, ly0, ly0 + h)
+            )
+            x, y = px + dx, py + dy
+            gx = max(Fraction(0), qx0 - x, x - (qx0 + h))
+            gy = max(Fraction(0), qy0 - y, y - (qy0 + h))
+            if gx * gx + gy * gy <= rho * rho:
+                return True
+    return False
+
+
+def _random_case(rng: np.random.Generator):
+    rows, cols = int(rng.integers(6, 13)), int(rng.integers(6, 13))
+    h = float(rng.choice([1.0, 0.25, 0.137, 0.1]))
+    occ = rng.random((rows, cols)) < rng.uniform(0.03, 0.2)
+    unk = (rng.random((rows, cols)) < 0.03) & ~occ
+    origin = (float(rng.uniform(-3, 3)), float(rng.uniform(-3, 3)))
+    grid = OccupancyGrid(occ, h, origin, unk)
+    n = int(rng.integers(1, 4))
+    discs = [Disc((0.0, 0.0), float(rng.uniform(0, 0.6 * h)))]
+    for _ in range(n - 1):
+        discs.append(
+            Disc(
+                (float(rng.uniform(-3, 3) * h), float(rng.uniform(-3, 3) * h)),
+                float(rng.uniform(0, 1.5 * h)),
+            )
+        )
+    return grid, discs
+
+
+# --- hand cases ------------------------------------------------------------------------
+
+
+def test_kernel_by_hand_touching_counts():
+    # h = 1, D = (3, 0), rho = 1: |dc - 3| <= 1 + sqrt(1 - gy^2); rows +-2 touch (gy = 1).
+    k = Disc((3.0, 0.0), 1.0).cell_spans(1.0)
+    assert k.dr.tolist() == [-2, -1, 0, 1, 2]
+    assert k.lo.tolist() == [2, 1, 1, 1, 2]
+    assert k.hi.tolist() == [4, 5, 5, 5, 4]
+
+
+def test_point_leader_kernel_is_3x3():
+    # A point leader anywhere in its closed cell touches the 8 neighbours' closed squares.
+    k = Disc((0.0, 0.0), 0.0).cell_spans(0.5)
+    mask, r0, c0 = k.mask()
+    assert (r0, c0) == (-1, -1) and mask.shape == (3, 3) and mask.all()
+
+
+def test_fractional_offset_point_robot_kernel():
+    # D = (0.5 h, 0): the moved cell spans x in [0.5h, 1.5h]; column shift dc covers
+    # [dc h, (dc + 1) h], so only dc = 0, 1 meet it; rows -1..1 touch along y.
+    k = Disc((0.5, 0.0), 0.0).cell_spans(1.0)
+    assert k.dr.tolist() == [-1, 0, 1]
+    assert k.lo.tolist() == [0, 0, 0] and k.hi.tolist() == [1, 1, 1]
+
+
+def test_decimal_touching_is_conservative():
+    # 0.3 - 0.1 - 0.1 in binary floats misses exact contact by ~3e-17 m; the slack counts
+    # it as the contact it was meant to be.
+    k = Disc((0.3, 0.0), 0.1).cell_spans(0.1)
+    assert k.hi.tolist()[k.dr.tolist().index(0)] == 5
+    assert k.dr.min() == -2 and k.dr.max() == 2
+
+
+def test_hand_map_single_obstacle():
+    occ = np.zeros((9, 12), dtype=bool)
+    occ[4, 8] = True
+    grid = OccupancyGrid(occ, 1.0, (0.0, 0.0))
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0), Disc((-3.0, 0.0), 0.0)])
+    expected = np.zeros_like(occ)
+    expected[[0, -1], :] = True
+    expected[:, [0, -1]] = True
+    expected[3:6, 7:10] = True  # the leader itself
+    expected[:, :4] = True  # the follower 3 m behind leaves the map
+    expected[3:6, 10:] = True  # the follower at leader - 3 m hits (4, 8): leader cols 10..12
+    assert np.array_equal(flo.blocked, expected)
+    assert np.array_equal(flo.free, ~expected)
+
+
+# --- brute force, both directions ---------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_sound_against_sampled_points(seed):
+    rng = np.random.default_rng(seed)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    rr, cc = np.nonzero(flo.free)
+    if rr.size == 0:
+        return
+    h = grid.resolution_m
+    # Random interior points, plus the corners and edge midpoints of every free cell.
+    u = np.concatenate(
+        [
+            rng.random((40, 2)),
+            [[0, 0], [0, 1], [1, 0], [1, 1], [0.5, 0], [0, 0.5], [1, 0.5], [0.5, 1]],
+        ]
+    )
+    base = np.stack([grid.origin_xy[0] + cc * h, grid.origin_xy[1] + rr * h], axis=-1)
+    pts = (base[:, None, :] + u[None] * h).reshape(-1, 2)
+    assert not _unsafe_points(grid, discs, pts).any()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_every_blocked_cell_has_an_unsafe_point(seed):
+    rng = np.random.default_rng(100 + seed)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    for a, b in zip(*np.nonzero(flo.blocked), strict=True):
+        assert _exact_witness(grid, discs, int(a), int(b)), (a, b)
+
+
+def test_sampling_agrees_on_a_fine_case():
+    # With enough samples the empirical unsafe set matches blocked except where the unsafe
+    # part of a cell is thin; check the sampled unsafe cells are all blocked.
+    rng = np.random.default_rng(7)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    h = grid.resolution_m
+    r, c = np.mgrid[0 : grid.rows, 0 : grid.cols]
+    u = rng.random((60, 2))
+    base = np.stack([grid.origin_xy[0] + c.ravel() * h, grid.origin_xy[1] + r.ravel() * h], -1)
+    pts = (base[:, None, :] + u[None] * h).reshape(-1, 2)
+    unsafe_cell = _unsafe_points(grid, discs, pts).reshape(-1, len(u)).any(axis=1)
+    assert np.all(flo.blocked.ravel()[unsafe_cell])
+
+
+# --- the span machinery vs a dense dilation --------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_equals_dense_shift_or_of_padded_map(seed):
+    rng = np.random.default_rng(200 + seed)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    src = grid.occupied | grid.unknown
+    pad = 30
+    padded = np.pad(src, pad, constant_values=True)
+    ref = np.zeros_like(src)
+    rows, cols = src.shape
+    for d in discs:
+        mask, r0, c0 = d.cell_spans(grid.resolution_m).mask()
+        for i, j in zip(*np.nonzero(mask), strict=True):
+            dr, dc = int(i) + r0, int(j) + c0
+            ref |= padded[pad + dr : pad + dr + rows, pad + dc : pad + dc + cols]
+    assert np.array_equal(flo.blocked, ref)
+
+
+# --- incremental update --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_update_equals_recompute(seed):
+    rng = np.random.default_rng(300 + seed)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    for _ in range(4):
+        occ = np.array(grid.occupied)
+        unk = np.array(grid.unknown)
+        r0, c0 = int(rng.integers(0, grid.rows)), int(rng.integers(0, grid.cols))
+        r1 = min(grid.rows, r0 + int(rng.integers(1, 4)))
+        c1 = min(grid.cols, c0 + int(rng.integers(1, 4)))
+        occ[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < 0.5
+        unk[r0:r1, c0:c1] = False
+        new = grid.with_cells(occ, unk)
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        flo = flo.update(new, rr.ravel(), cc.ravel())
+        grid = new
+        assert np.array_equal(flo.blocked, leader_obstacles(grid, discs).blocked)
+
+
+def test_update_without_changes_keeps_blocked():
+    rng = np.random.default_rng(5)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    same = flo.update(grid, [], [])
+    assert np.array_equal(same.blocked, flo.blocked)
+
+
+def test_update_rejects_other_geometry():
+    grid = OccupancyGrid(np.zeros((5, 5), dtype=bool), 1.0)
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.1)])
+    with pytest.raises(MapError):
+        flo.update(OccupancyGrid(np.zeros((5, 6), dtype=bool), 1.0), [0], [0])
+    with pytest.raises(MapError):
+        flo.update(grid, [0, 1], [0])
+    with pytest.raises(MapError):
+        flo.update(grid, [7], [0])
+
+
+# --- lookups, unknown cells, inputs ---------------------------------------------------
+
+
+def test_is_free_matches_cells_and_outside():
+    occ = np.zeros((6, 6), dtype=bool)
+    occ[3, 3] = True
+    grid = OccupancyGrid(occ, 0.5, (-1.0, 2.0))
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0)])
+    centers = grid.cell_center(*np.mgrid[0:6, 0:6])
+    assert np.array_equal(flo.is_free(centers), flo.free)
+    assert not flo.is_free(np.array([-5.0, 0.0]))
+    # A point on the boundary between a free cell and a blocked cell is not certified.
+    assert flo.free[1, 1] and flo.blocked[2, 2]
+    corner = np.array(grid.origin_xy) + 2 * 0.5
+    assert not flo.is_free(corner)
+
+
+def test_unknown_cells_follow_the_flag():
+    occ = np.zeros((7, 7), dtype=bool)
+    unk = np.zeros_like(occ)
+    unk[3, 3] = True
+    grid = OccupancyGrid(occ, 1.0, (0.0, 0.0), unk)
+    disc = [Disc((0.0, 0.0), 0.0)]
+    assert leader_obstacles(grid, disc).blocked[3, 3]
+    assert not leader_obstacles(grid, disc, unknown_as_occupied=False).blocked[3, 3]
+
+
+def test_regions_from_certificate():
+    cert = SimpleNamespace(
+        radius=(0.0, 0.4, 0.5),
+        offset_from_leader=((0.0, 0.0), (-1.5, 0.75), (-1.5, -0.75)),
+        body_radius=(0.1, 0.1, 0.2),
+    )
+    regs = regions_from_certificate(cert)
+    assert [r.center for r in regs] == [(0.0, 0.0), (-1.5, 0.75), (-1.5, -0.75)]
+    assert [r.radius for r in regs] == pytest.approx([0.1, 0.5, 0.7])
+    with pytest.raises(FormoptError):
+        regions_from_certificate(object())
+
+
+def test_bad_inputs_raise_formopt_errors():
+    grid = OccupancyGrid(np.zeros((5, 5), dtype=bool), 1.0)
+    with pytest.raises(FormoptError):
+        Disc((0.0, 0.0), -1.0)
+    with pytest.raises(FormoptError):
+        Disc((0.0,), 1.0)
+    with pytest.raises(FormoptError):
+        Disc((float("nan"), 0.0), 1.0)
+    with pytest.raises(FormoptError):
+        leader_obstacles(grid, [])
+    with pytest.raises(FormoptError):
+        leader_obstacles(grid, [object()])
+    with pytest.raises(MapError):
+        leader_obstacles(np.zeros((5, 5)), [Disc((0.0, 0.0), 1.0)])
+    with pytest.raises(FormoptError):
+        CellSpans([0], [2], [1])
+
+
+def test_outputs_are_frozen():
+    grid = OccupancyGrid(np.zeros((5, 5), dtype=bool), 1.0)
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.2)])
+    with pytest.raises(ValueError):
+        flo.blocked[0, 0] = False
