@@ -1,0 +1,502 @@
+"""Navigation functions: path length to a goal over the free cells of a grid.
+
+Two metrics (``docs/theory/navfn.md``):
+
+* ``octile`` — exact 8-connected grid distance, straight step 1 cell, diagonal √2,
+  no corner cutting. Computed by a vectorised bucket Dijkstra (Dial's algorithm with
+  buckets one straight step wide) on integer fixed-point lengths, so the result does not
+  depend on the order of the work and an incremental update equals a recompute bit for
+  bit.
+* ``euclidean`` — second-order fast marching (scikit-fmm) from the goal point: a
+  continuous approximation of the true shortest obstacle-free path length.
+
+Values are in metres; unreachable cells are ``inf``. A bilinear interpolant through the
+cell centres gives ``value(xy)`` and ``gradient(xy)``; unreachable cells are filled
+first (nearest reachable value plus the distance to it) so that it is finite everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from formopt.exceptions import InfeasibleError, MapError
+from formopt.grid import OccupancyGrid
+
+__all__ = ["NavigationFunction", "navigation_function", "octile_distance", "METRICS"]
+
+METRICS = ("octile", "euclidean")
+
+# Fixed-point lengths: one straight step is 2**36 units. Integer sums are exact and
+# associative; the √2 constant errs by < 2**-37 cells per diagonal step.
+_SCALE = 1 << 36
+_DIAG = round(math.sqrt(2.0) * _SCALE)
+_INF = np.iinfo(np.int64).max
+
+
+def _offsets(width: int) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
+    """Flat offsets, integer weights and (drow, dcol) of the 8 moves in a padded grid."""
+    moves = [(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+    off = np.array([dr * width + dc for dr, dc in moves], dtype=np.int64)
+    wts = np.array([_SCALE if dr == 0 or dc == 0 else _DIAG for dr, dc in moves], np.int64)
+    return off, wts, moves
+
+
+def _allow_bits(padded_free: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """Bit k set where move k from a cell in padded rows r0:r1, cols c0:c1 is allowed.
+
+    A move needs both end cells free; a diagonal also needs both cells it passes
+    between (no corner cutting). The padding ring is never free.
+    """
+    f = padded_free
+    here = f[r0:r1, c0:c1]
+    bits = np.zeros(here.shape, dtype=np.uint8)
+    _, _, moves = _offsets(f.shape[1])
+    for k, (dr, dc) in enumerate(moves):
+        ok = here & f[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        if dr and dc:
+            ok = ok & f[r0 + dr : r1 + dr, c0:c1] & f[r0:r1, c0 + dc : c1 + dc]
+        bits |= ok.astype(np.uint8) << np.uint8(k)
+    return bits
+
+
+def _bucket_dijkstra(dist: np.ndarray, allow: np.ndarray, front: np.ndarray, width: int) -> None:
+    """Shortest paths in place from the tentative values ``dist[front]``.
+
+    Every entry below ``min + one straight step`` is final (no edge is shorter), so a
+    whole bucket is settled and relaxed at once, with numpy over its 8 moves.
+    """
+    off, wts, _ = _offsets(width)
+    shifts = np.arange(8, dtype=np.uint8)
+    front = np.unique(front)
+    fval = dist[front]
+    stamp = np.empty(dist.shape, dtype=np.int64)
+    while front.size:
+        low = fval.min()
+        sel = fval < low + _SCALE
+        nodes, vals = front[sel], fval[sel]
+        front, fval = front[~sel], fval[~sel]
+        ok = (allow[nodes][:, None] >> shifts) & np.uint8(1)
+        nb = nodes[:, None] + off
+        cand = vals[:, None] + wts
+        ok = ok.astype(bool)
+        nb, cand = nb[ok], cand[ok]
+        better = cand < dist[nb]
+        nb, cand = nb[better], cand[better]
+        if nb.size == 0:
+            continue
+        np.minimum.at(dist, nb, cand)
+        won = dist[nb] == cand
+        nb, cand = nb[won], cand[won]
+        # one entry per node (ties reach a node twice with the same value)
+        stamp[nb] = np.arange(nb.size)
+        first = stamp[nb] == np.arange(nb.size)
+        nb, cand = nb[first], cand[first]
+        # entries superseded by a smaller value are dropped
+        live = dist[front] == fval
+        front = np.concatenate((front[live], nb))
+        fval = np.concatenate((fval[live], cand))
+
+
+def _padded(free: np.ndarray) -> np.ndarray:
+    out = np.zeros((free.shape[0] + 2, free.shape[1] + 2), dtype=bool)
+    out[1:-1, 1:-1] = free
+    return out
+
+
+def _octile_state(free: np.ndarray, goal_rc: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Integer distances and move bits on the padded grid, from a full computation."""
+    pf = _padded(free)
+    rows, cols = pf.shape
+    allow = np.zeros(pf.shape, dtype=np.uint8)
+    allow[1:-1, 1:-1] = _allow_bits(pf, 1, rows - 1, 1, cols - 1)
+    allow = allow.ravel()
+    dist = np.full(rows * cols, _INF, dtype=np.int64)
+    g = (goal_rc[0] + 1) * cols + goal_rc[1] + 1
+    dist[g] = 0
+    _bucket_dijkstra(dist, allow, np.array([g]), cols)
+    return dist, allow
+
+
+def _to_metres(dist: np.ndarray, shape: tuple[int, int], h: float) -> np.ndarray:
+    d = dist.reshape(shape[0] + 2, shape[1] + 2)[1:-1, 1:-1]
+    out = np.full(shape, np.inf)
+    fin = d != _INF
+    out[fin] = d[fin] / _SCALE * h
+    return out
+
+
+def octile_distance(free: np.ndarray, goal_rc: tuple[int, int]) -> np.ndarray:
+    """Octile distance in cells from cell ``goal_rc`` over ``free`` (``inf`` if unreachable)."""
+    free = np.asarray(free, dtype=bool)
+    dist, _ = _octile_state(free, goal_rc)
+    return _to_metres(dist, free.shape, 1.0)
+
+
+def _euclidean(
+    free: np.ndarray, goal_rc: tuple[int, int], goal_xy: np.ndarray, grid: OccupancyGrid
+) -> np.ndarray:
+    """Second-order fast marching from the goal point over the goal's component."""
+    import skfmm
+    from scipy import ndimage
+
+    h = grid.resolution_m
+    labels, _ = ndimage.label(free)  # 4-connected, as fast marching propagates
+    comp = labels == labels[goal_rc]
+    rows, cols = free.shape
+    centres = grid.cell_center(*np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"))
+    r0 = h  # the zero level set: a circle of one cell around the goal point
+    phi = np.linalg.norm(centres - goal_xy, axis=-1) - r0
+    if comp.sum() == 1:
+        out = np.full(free.shape, np.inf)
+        out[goal_rc] = 0.0
+        return out
+    phi = np.ma.MaskedArray(phi, mask=~comp)
+    try:
+        d = skfmm.distance(phi, dx=h, order=2)
+    except ValueError:  # the circle misses every free centre: fall back to first order
+        d = skfmm.distance(phi, dx=h, order=1)
+    vals = np.asarray(np.ma.filled(d, np.inf), dtype=float) + r0
+    vals = np.where(comp, np.maximum(vals, 0.0), np.inf)
+    return _monotone(vals, comp, goal_rc)
+
+
+def _monotone(vals: np.ndarray, comp: np.ndarray, goal_rc: tuple[int, int]) -> np.ndarray:
+    """Make the goal cell the unique minimum and remove any non-descending cell.
+
+    Fast marching accepts each cell from smaller neighbours, so it has no local minima
+    up to ties; cells inside the seed circle are re-ordered by a tiny margin so that
+    every reachable cell but the goal has a 4-neighbour strictly below it.
+    """
+    out = vals.copy()
+    out[goal_rc] = 0.0
+    eps = 1e-9 * max(1.0, float(np.max(out[comp])))
+    for _ in range(64):
+        padded = np.pad(out, 1, constant_values=np.inf)
+        low = np.minimum.reduce(
+            [padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]]
+        )
+        bad = comp & (low >= out)
+        bad[goal_rc] = False
+        if not bad.any():
+            return out
+        out[bad] = low[bad] + eps
+    raise RuntimeError("navfn: fast-marching values could not be made monotone")
+
+
+@dataclass(frozen=True, eq=False)
+class NavigationFunction:
+    """Path length to the goal, m, on the cells of a grid (``inf`` where unreachable).
+
+    Attributes
+    ----------
+    values : float array (rows, cols)
+    goal_xy : goal position, m
+    metric : ``"octile"`` or ``"euclidean"``
+    resolution_m, origin_xy : geometry of the grid
+    free : bool array (rows, cols), the cells the NF was computed over
+    """
+
+    values: np.ndarray
+    goal_xy: tuple[float, float]
+    metric: str
+    resolution_m: float
+    origin_xy: tuple[float, float]
+    free: np.ndarray
+    _state: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        vals = np.array(self.values, dtype=float)
+        free = np.array(self.free, dtype=bool)
+        if vals.ndim != 2 or vals.shape != free.shape:
+            raise MapError(f"navfn: expected values and free of one 2-D shape, got "
+                           f"{vals.shape} and {free.shape}")
+        if self.metric not in METRICS:
+            raise MapError(f"navfn: expected metric one of {METRICS}, got {self.metric!r}")
+        vals.setflags(write=False)
+        free.setflags(write=False)
+        object.__setattr__(self, "values", vals)
+        object.__setattr__(self, "free", free)
+        object.__setattr__(self, "goal_xy", (float(self.goal_xy[0]), float(self.goal_xy[1])))
+
+    # --- grid geometry ------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, cols)``."""
+        return self.values.shape  # type: ignore[return-value]
+
+    def _grid(self) -> OccupancyGrid:
+        return OccupancyGrid(~self.free, self.resolution_m, self.origin_xy)
+
+    @property
+    def goal_rc(self) -> tuple[int, int]:
+        """Cell ``(row, col)`` of the goal."""
+        r, c = self._grid().cell_of(np.asarray(self.goal_xy))
+        return int(r), int(c)
+
+    def reachable(self, xy: np.ndarray) -> np.ndarray:
+        """Whether points ``xy`` (..., 2) lie in a cell connected to the goal."""
+        g = self._grid()
+        row, col = g.cell_of(xy)
+        inside = g.contains(xy)
+        out = np.zeros(inside.shape, dtype=bool)
+        out[inside] = np.isfinite(self.values[row[inside], col[inside]])
+        return out
+
+    # --- continuous interpolant ---------------------------------------------------
+    @cached_property
+    def filled(self) -> np.ndarray:
+        """Values with unreachable cells filled: nearest reachable value + its distance."""
+        from scipy import ndimage
+
+        fin = np.isfinite(self.values)
+        dist, (ri, ci) = ndimage.distance_transform_edt(~fin, return_indices=True)
+        out = self.values[ri, ci] + dist * self.resolution_m
+        out.setflags(write=False)
+        return out
+
+    def _coords(self, xy: np.ndarray):
+        xy = np.asarray(xy, dtype=float)
+        if xy.shape[-1:] != (2,):
+            raise MapError(f"navfn: expected points of shape (..., 2), got {xy.shape}")
+        h = self.resolution_m
+        rows, cols = self.shape
+        u = (xy[..., 0] - self.origin_xy[0]) / h - 0.5
+        v = (xy[..., 1] - self.origin_xy[1]) / h - 0.5
+        uc = np.clip(u, 0.0, cols - 1.0)
+        vc = np.clip(v, 0.0, rows - 1.0)
+        j0 = np.minimum(np.floor(uc).astype(np.int64), max(cols - 2, 0))
+        i0 = np.minimum(np.floor(vc).astype(np.int64), max(rows - 2, 0))
+        j1 = np.minimum(j0 + 1, cols - 1)
+        i1 = np.minimum(i0 + 1, rows - 1)
+        s, t = uc - j0, vc - i0
+        inside_u = (u >= 0) & (u <= cols - 1)
+        inside_v = (v >= 0) & (v <= rows - 1)
+        return i0, i1, j0, j1, s, t, inside_u, inside_v
+
+    def value(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear interpolant of the filled values at points ``xy`` (..., 2), m."""
+        f = self.filled
+        i0, i1, j0, j1, s, t, _, _ = self._coords(xy)
+        return (
+            f[i0, j0] * (1 - s) * (1 - t)
+            + f[i0, j1] * s * (1 - t)
+            + f[i1, j0] * (1 - s) * t
+            + f[i1, j1] * s * t
+        )
+
+    def gradient(self, xy: np.ndarray) -> np.ndarray:
+        """Gradient of :meth:`value` at points ``xy`` (..., 2), (..., 2), m/m.
+
+        Beyond the outermost cell centres the interpolant is constant across the border,
+        so the normal component is 0 there.
+        """
+        f = self.filled
+        h = self.resolution_m
+        i0, i1, j0, j1, s, t, in_u, in_v = self._coords(xy)
+        gx = ((f[i0, j1] - f[i0, j0]) * (1 - t) + (f[i1, j1] - f[i1, j0]) * t) / h
+        gy = ((f[i1, j0] - f[i0, j0]) * (1 - s) + (f[i1, j1] - f[i0, j1]) * s) / h
+        gx = np.where(in_u & (j1 > j0), gx, 0.0)
+        gy = np.where(in_v & (i1 > i0), gy, 0.0)
+        return np.stack((gx, gy), axis=-1)
+
+    def interpolant_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x_knots, y_knots, values)`` for a CasADi B-spline interpolant.
+
+        ``values`` has shape ``(len(x_knots), len(y_knots))`` and is finite; pass
+        ``values.ravel(order="F")`` to ``casadi.interpolant(name, "bspline", [x, y], ...)``.
+        """
+        rows, cols = self.shape
+        h = self.resolution_m
+        x = self.origin_xy[0] + (np.arange(cols) + 0.5) * h
+        y = self.origin_xy[1] + (np.arange(rows) + 0.5) * h
+        return x, y, np.ascontiguousarray(self.filled.T)
+
+    def max_gradient_norm(self) -> float:
+        """Largest ‖∇ value‖ over every interpolation square touching a reachable cell.
+
+        On a square the bilinear gradient's components are affine, so its norm is
+        convex and peaks at a corner: the maximum over corners is exact for the squares
+        and an upper bound over the reachable region.
+        """
+        return self._max_gradient_norm
+
+    @cached_property
+    def _max_gradient_norm(self) -> float:
+        f = self.filled
+        h = self.resolution_m
+        fin = np.isfinite(self.values)
+        rows, cols = f.shape
+        if rows == 1 and cols == 1:
+            return 0.0
+        fp = np.pad(f, ((0, 1 if rows == 1 else 0), (0, 1 if cols == 1 else 0)), mode="edge")
+        fm = np.pad(fin, ((0, 1 if rows == 1 else 0), (0, 1 if cols == 1 else 0)), mode="edge")
+        gx0 = (fp[:-1, 1:] - fp[:-1, :-1]) / h  # along the square's lower edge
+        gx1 = (fp[1:, 1:] - fp[1:, :-1]) / h
+        gy0 = (fp[1:, :-1] - fp[:-1, :-1]) / h  # along its left edge
+        gy1 = (fp[1:, 1:] - fp[:-1, 1:]) / h
+        corners = [np.hypot(a, b) for a in (gx0, gx1) for b in (gy0, gy1)]
+        norm = np.maximum.reduce(corners)
+        touch = fm[:-1, :-1] | fm[1:, :-1] | fm[:-1, 1:] | fm[1:, 1:]
+        return float(norm[touch].max()) if touch.any() else 0.0
+
+    # --- incremental update -------------------------------------------------------
+    def update(
+        self, free_new: np.ndarray, changed_rows: np.ndarray, changed_cols: np.ndarray
+    ) -> NavigationFunction:
+        """The NF over ``free_new``, which differs from ``free`` only at the given cells.
+
+        Octile: only the cells whose shortest path used a now-blocked cell, and those a
+        freed cell can shorten, are recomputed; the result equals a recompute exactly.
+        Euclidean: recomputed (fast marching is global).
+        """
+        free_new = np.asarray(free_new, dtype=bool)
+        if free_new.shape != self.shape:
+            raise MapError(f"navfn update: expected free of shape {self.shape}, got "
+                           f"{free_new.shape}")
+        cr = np.atleast_1d(np.asarray(changed_rows, dtype=np.int64))
+        cc = np.atleast_1d(np.asarray(changed_cols, dtype=np.int64))
+        if cr.shape != cc.shape:
+            raise MapError(f"navfn update: expected as many rows as cols, got {cr.size} and "
+                           f"{cc.size}")
+        diff = free_new != self.free
+        listed = np.zeros(self.shape, dtype=bool)
+        ok = (cr >= 0) & (cr < self.shape[0]) & (cc >= 0) & (cc < self.shape[1])
+        if not ok.all():
+            raise MapError("navfn update: expected changed cells inside the grid")
+        listed[cr, cc] = True
+        if (diff & ~listed).any():
+            raise MapError("navfn update: free_new differs from free at cells not listed as "
+                           "changed")
+        grid = OccupancyGrid(~free_new, self.resolution_m, self.origin_xy)
+        if not free_new[self.goal_rc]:
+            raise InfeasibleError(f"navfn update: the goal {self.goal_xy} is now in a blocked cell")
+        if self.metric != "octile" or self._state is None:
+            return navigation_function(grid, self.goal_xy, free=free_new, metric=self.metric)
+        dist, allow = _octile_update(self._state, self.free, free_new, cr, cc)
+        return NavigationFunction(
+            _to_metres(dist, self.shape, self.resolution_m), self.goal_xy, self.metric,
+            self.resolution_m, self.origin_xy, free_new, (dist, allow),
+        )
+
+
+def _octile_update(
+    state: tuple[np.ndarray, np.ndarray],
+    free_old: np.ndarray,
+    free_new: np.ndarray,
+    cr: np.ndarray,
+    cc: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Repair the integer distances after the listed cells changed (see ``update``)."""
+    dist_old, allow_old = state
+    rows, cols = free_new.shape[0] + 2, free_new.shape[1] + 2
+    pf = _padded(free_new)
+    allow = allow_old.copy()
+    a2 = allow.reshape(rows, cols)
+    r0, r1 = max(int(cr.min()), 0) + 0, min(int(cr.max()) + 3, rows - 1)
+    c0, c1 = max(int(cc.min()), 0) + 0, min(int(cc.max()) + 3, cols - 1)
+    r0, c0 = max(r0, 1), max(c0, 1)
+    a2[r0:r1, c0:c1] = _allow_bits(pf, r0, r1, c0, c1)
+    dist = dist_old.copy()
+    off, wts, _ = _offsets(cols)
+    shifts = np.arange(8, dtype=np.uint8)
+    changed = (cr + 1) * cols + cc + 1
+    # Edges removed: a cell whose every shortest-path parent is gone loses its value.
+    # Parents lie a bucket (one straight step) below their children, so deciding the
+    # candidates bucket by bucket, in increasing order, sees every parent decided.
+    lost = np.zeros(dist.size, dtype=bool)
+    lost[changed[~free_new[cr, cc]]] = True
+    lost &= dist != _INF
+    seen = lost.copy()
+
+    def children(cells: np.ndarray) -> np.ndarray:
+        kids = np.unique((cells[:, None] + off).ravel())
+        kids = kids[(dist[kids] != _INF) & ~seen[kids]]
+        seen[kids] = True
+        return kids
+
+    ends = np.flatnonzero((allow_old & ~allow) != 0)
+    ends = ends[(dist[ends] != _INF) & ~seen[ends]]
+    seen[ends] = True
+    cand = np.concatenate((children(np.flatnonzero(lost)), ends))
+    while cand.size:
+        dc = dist[cand]
+        sel = dc < dc.min() + _SCALE
+        nodes, cand = cand[sel], cand[~sel]
+        ok = ((allow[nodes][:, None] >> shifts) & np.uint8(1)).astype(bool)
+        nb = nodes[:, None] + off
+        dn = dist[nb]
+        support = ok & ~lost[nb] & (dn != _INF)
+        support &= np.where(support, dn, 0) + wts == dist[nodes][:, None]
+        dead = nodes[~support.any(axis=1) & (dist[nodes] != 0)]  # 0: the goal, a root
+        if dead.size:
+            lost[dead] = True
+            cand = np.concatenate((cand, children(dead)))
+    dist[lost] = _INF
+    # Re-grow from the cells bordering what was lost or changed.
+    touch = lost.copy()
+    touch[changed] = True
+    border = np.unique((np.flatnonzero(touch)[:, None] + np.append(off, 0)).ravel())
+    border = border[(dist[border] != _INF) & pf.ravel()[border]]
+    _bucket_dijkstra(dist, allow, border, cols)
+    return dist, allow
+
+
+def navigation_function(
+    grid: OccupancyGrid,
+    goal_xy,
+    *,
+    free: np.ndarray | None = None,
+    metric: str = "octile",
+) -> NavigationFunction:
+    """Navigation function to ``goal_xy`` over the free cells of ``grid``.
+
+    Parameters
+    ----------
+    grid : the map (its geometry; its occupancy when ``free`` is not given)
+    goal_xy : goal position, m
+    free : bool array (rows, cols), default ``~grid.occupied`` (unknown counts as free);
+        pass ``flo.free`` to plan for a formation's leader.
+    metric : ``"octile"`` (exact grid distance) or ``"euclidean"`` (fast marching)
+
+    Raises
+    ------
+    InfeasibleError
+        The goal is outside the map or in a cell that is not free.
+    """
+    if metric not in METRICS:
+        raise MapError(f"navfn: expected metric one of {', '.join(METRICS)}, got {metric!r}")
+    free = ~grid.occupied if free is None else np.asarray(free, dtype=bool)
+    if free.shape != grid.shape:
+        raise MapError(f"navfn: expected free of shape {grid.shape}, got {free.shape}")
+    try:
+        goal = np.asarray(goal_xy, dtype=float).reshape(2)
+    except (TypeError, ValueError):
+        raise InfeasibleError(f"navfn: expected the goal as (x, y), got {goal_xy!r}") from None
+    if not np.isfinite(goal).all():
+        raise InfeasibleError(f"navfn: expected a finite goal, got {tuple(goal)}")
+    x0, x1, y0, y1 = grid.extent
+    if not grid.contains(goal):
+        raise InfeasibleError(
+            f"navfn: expected the goal inside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}], "
+            f"got ({goal[0]:g}, {goal[1]:g})"
+        )
+    r, c = (int(v) for v in grid.cell_of(goal))
+    if not free[r, c]:
+        what = "an obstacle" if grid.occupied[r, c] else "a cell that is not free (e.g. the FLO)"
+        raise InfeasibleError(
+            f"navfn: expected the goal in a free cell, got ({goal[0]:g}, {goal[1]:g}) in {what}"
+        )
+    state = None
+    if metric == "octile":
+        state = _octile_state(free, (r, c))
+        values = _to_metres(state[0], free.shape, grid.resolution_m)
+    else:
+        values = _euclidean(free, (r, c), goal, grid)
+    return NavigationFunction(
+        values, (float(goal[0]), float(goal[1])), metric, grid.resolution_m, grid.origin_xy,
+        free, state,
+    )
