@@ -1,0 +1,167 @@
+"""The ``paper`` method: Example 2.10's Lyapunov argument, for any ``kp, kd > 0``.
+
+Per edge, with ``x = (e, ė)`` and input ``u = w_i - v_p`` (``‖u‖ ≤ U``):
+
+* ``V = xᵀPx`` with ``P`` the solution of ``AᵀP + PA = -Q₀``,
+  ``Q₀ = [[1, ½], [½, 2]]``. For ``kp = kd = 1`` this is exactly the paper's
+  ``V = ½(r+ṙ)ᵀ(r+ṙ) + rᵀr + ṙᵀṙ`` (``P = [[3/2, ½], [½, 3/2]]``); for other gains it is
+  the member of the same Lyapunov family with the same decrease ``-xᵀQ₀x``.
+* ``V̇ = -xᵀQ₀x + 2xᵀPb·u ≤ -½‖x‖² + ‖2Pb‖ ‖x‖ ‖u‖`` (the paper drops
+  ``½‖r+ṙ‖²``: ``Q₀ ⪰ ½I``), so ``V̇ < 0`` once ``‖x‖ > ρ = 2‖2Pb‖U``.
+* Hence ``{V ≤ λ_max(P) ρ²}`` is invariant and ``‖e‖ ≤ ‖x‖ ≤ √(λ_max/λ_min) ρ = γ U``.
+  For ``kp = kd = 1``: ``λ = 1, 2``, ``‖2Pb‖ = √10``, ``γ = √80 ≈ 8.94``, which the paper
+  rounds up to 9; we round ``γ`` up to two significant figures likewise (the unrounded
+  value is in the certificate).
+
+Deeper robots: the parent's acceleration ``v_p = -κ_pᵀx_p + w_p`` is a bounded input to
+the child's edge, ``‖v_p‖ ≤ K_p + √(level_p · κ_pᵀP_p⁻¹κ_p)`` on the parent's invariant
+set; the leader's is its channel bound. Radii add along the path (triangle inequality).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from formopt.certify.certificate import Certificate
+from formopt.certify.dynamics import channel_bounds
+from formopt.certify.exact import ACCEL_ASSUMPTION
+from formopt.exceptions import CertificationError
+from formopt.formation import Formation
+
+__all__ = ["Q0", "DECAY", "EdgeGain", "edge_gain", "round_up", "edge_inputs", "certify_paper"]
+
+Q0 = np.array([[1.0, 0.5], [0.5, 2.0]])
+DECAY = 0.5  # the paper's constant in V̇ ≤ -½‖x‖² + ...; valid since λ_min(Q0) ≈ 0.79
+
+
+@dataclass(frozen=True)
+class EdgeGain:
+    """The Example 2.10 argument for one edge with gains ``kp, kd``.
+
+    ``gain`` = ``γ`` with ``‖x‖ ≤ γ U``; ``level`` = ``λ_max ρ²/U²`` (invariant level per
+    unit input squared); ``accel_gain`` = ``sup |κᵀx|`` on that level set per unit input.
+    """
+
+    kp: float
+    kd: float
+    P: np.ndarray
+    lam_min: float
+    lam_max: float
+    pb_norm: float
+    gain: float
+    level: float
+    accel_gain: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready re-check data."""
+        return {"kp": self.kp, "kd": self.kd, "P": self.P.tolist(), "lambda_min": self.lam_min,
+                "lambda_max": self.lam_max, "norm_2Pb": self.pb_norm, "decay": DECAY,
+                "gain_unrounded": self.gain, "gain_paper": round_up(self.gain),
+                "level_per_unit_input2": self.level}
+
+
+def edge_gain(kp: float, kd: float) -> EdgeGain:
+    """Lyapunov ISS gain of one PD edge (see module doc)."""
+    A = np.array([[0.0, 1.0], [-kp, -kd]])
+    P = scipy.linalg.solve_continuous_lyapunov(A.T, -Q0)
+    P = 0.5 * (P + P.T)
+    lam = np.linalg.eigvalsh(P)
+    if lam[0] <= 0:
+        raise CertificationError(f"paper: no Lyapunov function for kp={kp}, kd={kd}")
+    pb = float(np.linalg.norm(2 * P[:, 1]))
+    rho = pb / DECAY
+    gain = math.sqrt(lam[1] / lam[0]) * rho
+    level = float(lam[1]) * rho**2
+    kappa = np.array([kp, kd])
+    accel_gain = math.sqrt(level * float(kappa @ np.linalg.solve(P, kappa)))
+    return EdgeGain(kp, kd, P, float(lam[0]), float(lam[1]), pb, gain, level, accel_gain)
+
+
+def round_up(x: float) -> float:
+    """Round ``x > 0`` up to two significant figures (the paper's √80 → 9)."""
+    if x <= 0:
+        return 0.0
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    up = math.ceil(x / scale)
+    value = up * scale
+    return value if value >= x else (up + 1) * scale
+
+
+def edge_inputs(formation: Formation, gain_of) -> tuple[np.ndarray, np.ndarray]:
+    """Per robot: bound ``U_i`` on its edge input and bound ``B_i`` on its ``v_i``.
+
+    ``gain_of(i)`` returns the robot's :class:`EdgeGain`. The leader's ``U`` is 0.
+    """
+    n = formation.n
+    K = channel_bounds(formation)
+    U, Bv = np.zeros(n), np.zeros(n)
+    parents = formation.parent_indices
+    for i in formation.topological_order():
+        p = parents[i]
+        if p == -1:
+            Bv[i] = K[i]
+            continue
+        U[i] = formation.robots[i].disturbance + Bv[p]
+        Bv[i] = formation.robots[i].disturbance + gain_of(i).accel_gain * U[i]
+    return U, Bv
+
+
+def _accel_bounds(formation: Formation, Bv: np.ndarray) -> tuple[float, ...]:
+    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
+    out = Bv + a_ff
+    lead = formation.leader_index
+    out[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
+    return tuple(out.tolist())
+
+
+def _gains(formation: Formation) -> dict[int, EdgeGain]:
+    cache: dict[tuple[float, float], EdgeGain] = {}
+    out = {}
+    for i, r in enumerate(formation.robots):
+        if r.parent is not None:
+            key = (r.kp, r.kd)
+            if key not in cache:
+                cache[key] = edge_gain(*key)
+            out[i] = cache[key]
+    return out
+
+
+def _common(formation: Formation, method: str, radius, data, assumption: str) -> Certificate:
+    return Certificate(
+        method=method,
+        mode=formation.mode,
+        names=formation.names,
+        radius=tuple(float(x) for x in radius),
+        lower_bound=(None,) * formation.n,
+        accel_bound=_accel_bounds(formation, data.pop("_Bv")),
+        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
+        body_radius=tuple(formation.body_radii().tolist()),
+        assumptions=(
+            "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0), "
+            "inside every edge's invariant level set",
+            ACCEL_ASSUMPTION,
+            assumption,
+        ),
+        data=data,
+    )
+
+
+def certify_paper(formation: Formation) -> Certificate:
+    """Example 2.10 per edge (gain rounded up as in the paper), radii added along paths."""
+    gains = _gains(formation)
+    U, Bv = edge_inputs(formation, gains.__getitem__)
+    rho = {i: round_up(g.gain) * U[i] for i, g in gains.items()}
+    radius = [sum(rho[k] for k in formation.path_to_leader(i)) for i in range(formation.n)]
+    data = {
+        "edges": {formation.names[i]: {**g.to_dict(), "input_bound": float(U[i]),
+                                       "edge_radius": float(rho[i])}
+                  for i, g in gains.items()},
+        "_Bv": Bv,
+    }
+    return _common(formation, "paper", radius, data,
+                   "||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
+                   "inequality); input_bound = K_i + bound on the parent's acceleration")
