@@ -1,0 +1,144 @@
+"""The ``ellipsoid`` method: smallest invariant ellipsoids, one per robot and channel.
+
+By linearity ``y_i = Σ_j y_i^(j)``, ``y_i^(j)`` driven by channel ``j`` alone (bound
+``K_j``). For one channel, ``E = {x : xᵀPx ≤ 1}`` is invariant whenever, for some
+S-procedure multiplier ``α > 0``,
+
+    M(P, α) = [[AᵀP + PA + αP, P b], [bᵀP, -α / K²]] ⪯ 0,
+
+because then ``V̇ ≤ -α(V - 1)`` for every ``‖w‖ ≤ K`` (summed over the two axes, the same
+holds in 2-D with ``‖w‖₂``). For fixed ``α`` the smallest such ellipsoid solves the
+Lyapunov equation ``(A + α/2)Q + Q(A + α/2)ᵀ + K² bbᵀ/α = 0``, ``P = Q⁻¹``, and gives
+``‖y^(j)‖ ≤ √(cᵀQc)``; a line search over ``α ∈ (0, 2·abscissa)`` minimises it. The
+certificate stores ``(P, α)`` computed with a small margin so that ``M ≺ 0`` strictly and
+survives rounding: it is re-checkable as a matrix inequality in exact arithmetic
+(``verification/certify_recheck.py``). Only the edges between channel ``j`` and robot
+``i`` are excited, so each problem lives on that part of the path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+from scipy.optimize import minimize_scalar
+
+from formopt.certify.certificate import Certificate
+from formopt.certify.dynamics import error_model
+from formopt.certify.exact import ACCEL_ASSUMPTION
+from formopt.exceptions import CertificationError
+from formopt.formation import Formation
+
+__all__ = ["certify_ellipsoid", "invariant_ellipsoid", "matrix_inequality"]
+
+_MARGIN = 1e-6  # relative inflation of Q so that M(P, α) ≺ 0 strictly
+
+
+def _lyap_q(A: np.ndarray, b: np.ndarray, alpha: float, extra: float = 0.0) -> np.ndarray:
+    a = A + 0.5 * alpha * np.eye(len(A))
+    rhs = -(1.0 + extra) * np.outer(b, b) / alpha - extra * np.eye(len(A)) * (b @ b) / alpha
+    Q = scipy.linalg.solve_continuous_lyapunov(a, rhs)
+    return 0.5 * (Q + Q.T)
+
+
+def matrix_inequality(A: np.ndarray, b: np.ndarray, P: np.ndarray, alpha: float) -> np.ndarray:
+    """``M(P, α)`` for a unit input bound (see module doc)."""
+    top = np.hstack([A.T @ P + P @ A + alpha * P, (P @ b)[:, None]])
+    bottom = np.hstack([(P @ b)[None, :], [[-alpha]]])
+    return np.vstack([top, bottom])
+
+
+def invariant_ellipsoid(
+    A: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> tuple[float, np.ndarray, float]:
+    """Best ``(bound, P, α)`` for ``ẋ = Ax + bw``, ``|w| ≤ 1``, output ``cᵀx``.
+
+    Raises
+    ------
+    CertificationError
+        If ``A`` is not Hurwitz or the line search finds no invariant ellipsoid.
+    """
+    abscissa = -float(np.max(np.linalg.eigvals(A).real))
+    if not abscissa > 0:
+        raise CertificationError("ellipsoid: the error dynamics are not stable")
+    hi = 2.0 * abscissa
+
+    def cost(alpha: float) -> float:
+        try:
+            Q = _lyap_q(A, b, alpha)
+        except (np.linalg.LinAlgError, ValueError):
+            return math.inf
+        v = float(c @ Q @ c)
+        return v if math.isfinite(v) and v >= 0 else math.inf
+
+    res = minimize_scalar(cost, bounds=(1e-6 * hi, (1 - 1e-6) * hi), method="bounded",
+                          options={"xatol": 1e-7 * hi})
+    alpha = float(res.x)
+    Q = _lyap_q(A, b, alpha, extra=_MARGIN)
+    if not np.isfinite(Q).all() or np.linalg.eigvalsh(Q)[0] <= 0:
+        raise CertificationError("ellipsoid: the line search found no invariant ellipsoid")
+    P = np.linalg.inv(Q)
+    P = 0.5 * (P + P.T)
+    if np.linalg.eigvalsh(matrix_inequality(A, b, P, alpha))[-1] >= 0:
+        raise CertificationError("ellipsoid: the invariance inequality M(P, alpha) < 0 fails")
+    bound = math.sqrt(float(c @ np.linalg.solve(P, c))) * (1 + 1e-12)
+    return bound, P, alpha
+
+
+def certify_ellipsoid(formation: Formation) -> Certificate:
+    """Sum over channels of the smallest invariant-ellipsoid bounds, per robot."""
+    model = error_model(formation)
+    n, K = formation.n, model.bounds
+    pos = {i: q for q, i in enumerate(model.followers)}
+    radius = np.zeros(n)
+    accel = np.zeros(n)
+    lead = formation.leader_index
+    accel[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
+    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
+    entries = []
+    for i in model.followers:
+        path = formation.path_to_leader(i)
+        channels = list(path) + [lead]
+        v_bound = K[i]  # feed-through of w_i into v_i
+        for j in channels:
+            if K[j] == 0:
+                continue
+            # edges excited by channel j: those on the path at or below j
+            edges = path[: path.index(j) + 1] if j != lead else path
+            idx = [s for k in reversed(edges) for s in (2 * pos[k], 2 * pos[k] + 1)]
+            A = model.A[np.ix_(idx, idx)]
+            b = model.B[idx, j]
+            for kind, row in (("y", i), ("v", n + i)):
+                c = model.C[row, idx]
+                bound, P, alpha = invariant_ellipsoid(A, b, c)
+                if kind == "y":
+                    radius[i] += K[j] * bound
+                else:
+                    v_bound += K[j] * bound
+                entries.append({
+                    "robot": formation.names[i], "output": kind, "channel": formation.names[j],
+                    "channel_bound": float(K[j]),
+                    "edges": [formation.names[k] for k in reversed(edges)],
+                    "A": A.tolist(), "b": b.tolist(), "c": c.tolist(),
+                    "alpha": alpha, "P": P.tolist(), "bound_per_unit": bound,
+                })
+        accel[i] = v_bound + a_ff
+    return Certificate(
+        method="ellipsoid",
+        mode=formation.mode,
+        names=formation.names,
+        radius=tuple(radius.tolist()),
+        lower_bound=(None,) * n,
+        accel_bound=tuple(accel.tolist()),
+        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
+        body_radius=tuple(formation.body_radii().tolist()),
+        assumptions=(
+            "the formation starts inside every invariant ellipsoid, e.g. in perfect "
+            "formation at rest (x = 0)",
+            ACCEL_ASSUMPTION,
+            "radius_i = sum_j K_j sqrt(c^T P_ij^-1 c) over channels j (superposition); "
+            "each (P, alpha) satisfies M(P, alpha) < 0 for a unit input bound",
+        ),
+        data={"ellipsoids": entries},
+    )
