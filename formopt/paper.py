@@ -19,7 +19,13 @@ followers off the map, which counts as occupied.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,6 +46,11 @@ __all__ = [
     "paper_grid",
     "pgm_bytes",
     "write_inputs",
+    "free_intervals",
+    "ridge_y",
+    "MethodResult",
+    "PaperReproduction",
+    "reproduce",
 ]
 
 RESOLUTION_M = 0.1
@@ -50,7 +61,7 @@ OBSTACLES: tuple[tuple[float, float, float, float], ...] = (
     (5.2, 5.6, 1.0, 3.4),    # wall, lower part
     (5.2, 5.6, 4.9, 5.1),    # pillar between the two openings (the obstacle at (5, 5))
     (5.2, 5.6, 6.6, 8.0),    # wall, upper part
-    (9.3, 10.3, 4.8, 5.2),   # the obstacle the NF ridge at (8-9, 5) decides about
+    (9.3, 10.3, 4.9, 5.1),   # the obstacle the NF ridge at (8-9, 5) decides about
     (2.0, 3.0, 6.8, 8.0),    # texture: a block at the top edge
     (8.0, 9.0, 1.0, 1.6),    # texture: a block at the bottom edge
 )
@@ -168,3 +179,125 @@ def write_inputs(directory: str | Path) -> dict[str, Path]:
     paths["map_yaml"].write_text(MAP_YAML, encoding="utf-8")
     paths["map_pgm"].write_bytes(pgm_bytes(paper_grid()))
     return paths
+
+
+# --- the reproduction ----------------------------------------------------------------
+def free_intervals(free: np.ndarray, grid: OccupancyGrid,
+                   x: float) -> tuple[tuple[float, float], ...]:
+    """Maximal free runs ``(y_lo, y_hi)`` (cell edges, m) of the grid column containing ``x``."""
+    _, col = grid.cell_of(np.array([x, grid.origin_xy[1]]))
+    column = np.asarray(free, dtype=bool)[:, int(col)]
+    edges = np.diff(np.concatenate(([0], column.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    y0, h = grid.origin_xy[1], grid.resolution_m
+    return tuple((y0 + a * h, y0 + b * h) for a, b in zip(starts, stops, strict=True))
+
+
+def ridge_y(nf_values: np.ndarray, grid: OccupancyGrid, x: float,
+            y_range: tuple[float, float]) -> float | None:
+    """Centre (m) of the cells where the NF on column ``x`` peaks within ``y_range``.
+
+    A ridge of a navigation function is where the shortest paths split: along a line
+    across it, the NF has a strict local maximum. ``None`` when no finite interior
+    maximum exists in the range.
+    """
+    _, col = grid.cell_of(np.array([x, grid.origin_xy[1]]))
+    ys = grid.cell_center(np.arange(grid.rows), int(col))[:, 1]
+    vals = np.asarray(nf_values, dtype=float)[:, int(col)]
+    inside = np.flatnonzero((ys >= y_range[0]) & (ys <= y_range[1]) & np.isfinite(vals))
+    if inside.size < 3:
+        return None
+    k = inside[np.argmax(vals[inside])]
+    if k in (inside[0], inside[-1]):
+        return None
+    top = np.flatnonzero(np.isclose(vals[inside], vals[k], rtol=0, atol=1e-9))
+    return float(ys[inside[top]].mean())
+
+
+@dataclass(frozen=True, eq=False)
+class MethodResult:
+    """One certification method through the whole pipeline.
+
+    ``certificate`` → ``flo`` (with ``regions``) → ``nf`` over the FLO's free cells →
+    ``run`` (closed loop with these regions; ``None`` when not simulated).
+    """
+
+    method: str
+    certificate: Any
+    regions: tuple[Any, ...]
+    flo: Any
+    nf: Any
+    run: Any | None
+    compute_s: dict[str, float] = field(default_factory=dict)
+
+    def slot(self, x: float = SLOT_XY[0]) -> tuple[tuple[float, float], ...]:
+        """Free y-intervals of the FLO on the column ``x`` (default: the slot's, x = 7)."""
+        return free_intervals(self.flo.free, self.flo.grid, x)
+
+
+@dataclass(frozen=True, eq=False)
+class PaperReproduction:
+    """Everything ``formopt paper`` reports: per method, and the paper's own numbers."""
+
+    scenario: Any
+    methods: dict[str, MethodResult]
+    iss_gain_unrounded: float
+    iss_gain_paper: float
+    disturbance: float
+    wall_s: float
+
+
+def _paper_gain(cert: Any) -> tuple[float, float]:
+    edges = dict(cert.data.get("edges", {}))
+    if not edges:
+        return math.nan, math.nan
+    first = next(iter(edges.values()))
+    return float(first["gain_unrounded"]), float(first["gain_paper"])
+
+
+def reproduce(scenario: Any, *, methods: Sequence[str] = ("paper", "exact"),
+              simulate_runs: bool = True, progress: bool = False) -> PaperReproduction:
+    """Run Section IV for each certification method: certify, FLO, NF, closed loop.
+
+    Parameters
+    ----------
+    scenario : formopt.scenario.Scenario
+        Usually ``load_scenario(write_inputs(dir)["scenario"])``; its ``certify_method``
+        is replaced by each of ``methods`` in turn.
+    simulate_runs : bool
+        Also simulate the closed loop (the slow part).
+    """
+    from formopt.certify import certify
+    from formopt.flo import leader_obstacles, regions_from_certificate
+    from formopt.navfn import navigation_function
+
+    t_all = time.perf_counter()
+    results: dict[str, MethodResult] = {}
+    for method in methods:
+        times: dict[str, float] = {}
+        t0 = time.perf_counter()
+        cert = certify(scenario.formation, method=method)
+        times["certify"] = time.perf_counter() - t0
+        regions = tuple(regions_from_certificate(cert))
+        t0 = time.perf_counter()
+        flo = leader_obstacles(scenario.grid, regions)
+        times["flo"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        nf = navigation_function(scenario.grid, scenario.goal, free=flo.free)
+        times["navfn"] = time.perf_counter() - t0
+        run = None
+        if simulate_runs:
+            from formopt.simulate import simulate
+
+            t0 = time.perf_counter()
+            run = simulate(dataclasses.replace(scenario, certify_method=method),
+                           progress=progress)
+            times["simulate"] = time.perf_counter() - t0
+        results[method] = MethodResult(method, cert, regions, flo, nf, run, times)
+    gain_unrounded, gain_paper = math.nan, math.nan
+    if "paper" in results:
+        gain_unrounded, gain_paper = _paper_gain(results["paper"].certificate)
+    followers = [r.disturbance for r in scenario.formation.robots if not r.is_leader]
+    return PaperReproduction(scenario, results, gain_unrounded, gain_paper,
+                             float(max(followers)) if followers else 0.0,
+                             time.perf_counter() - t_all)
