@@ -179,7 +179,7 @@ def load_map(path: str | Path, resolution_m: float | None = None) -> OccupancyGr
     if suffix in _IMAGE_SUFFIXES:
         if resolution_m is None:
             raise MapError(
-                f"map {p}: a plain image needs a cell size (--resolution H, in m), got none"
+                f"map {p}: expected a cell size for a plain image (--resolution H, in m), got none"
             )
         return load_image(p, resolution_m)
     raise MapError(

@@ -12,7 +12,7 @@ Two metrics (``docs/theory/navfn.md``):
 
 Values are in metres; unreachable cells are ``inf``. A bilinear interpolant through the
 cell centres gives ``value(xy)`` and ``gradient(xy)``; unreachable cells are filled
-first (nearest reachable value plus the distance to it) so that it is finite everywhere.
+first (see ``NavigationFunction.filled``) so that it is finite everywhere.
 """
 
 from __future__ import annotations
@@ -249,12 +249,25 @@ class NavigationFunction:
     # --- continuous interpolant ---------------------------------------------------
     @cached_property
     def filled(self) -> np.ndarray:
-        """Values with unreachable cells filled: nearest reachable value + its distance."""
+        """Finite values for the interpolant (``docs/theory/navfn.md``).
+
+        A non-reachable cell next to reachable ones takes the mean of its reachable
+        8-neighbours (halving the slope across a thin wall compared with copying one
+        side); every other one the value of the nearest such cell plus the distance to it.
+        """
         from scipy import ndimage
 
         fin = np.isfinite(self.values)
-        dist, (ri, ci) = ndimage.distance_transform_edt(~fin, return_indices=True)
-        out = self.values[ri, ci] + dist * self.resolution_m
+        v = np.where(fin, self.values, 0.0)
+        ones = np.ones((3, 3))
+        total = ndimage.convolve(v, ones, mode="constant")
+        count = ndimage.convolve(fin.astype(float), ones, mode="constant")
+        ring = ~fin & (count > 0)
+        base = self.values.copy()
+        base[ring] = total[ring] / count[ring]
+        known = np.isfinite(base)
+        dist, (ri, ci) = ndimage.distance_transform_edt(~known, return_indices=True)
+        out = base[ri, ci] + dist * self.resolution_m
         out.setflags(write=False)
         return out
 
