@@ -1,0 +1,94 @@
+"""``formopt navfn MAP --goal X Y``: the navigation function of a map to a goal."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from formopt.commands._io import output_path, print_json
+from formopt.exceptions import InfeasibleError
+
+__all__ = ["run"]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compute the NF (over the FLO's free cells with ``--formation``), report, write it.
+
+    ``compute_s`` times :func:`formopt.navfn.navigation_function` alone: no file
+    reading, no certification or FLO, no imports.
+    """
+    from formopt.grid import load_map
+    from formopt.navfn import navigation_function
+
+    out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
+    grid = load_map(args.map, args.resolution)
+    goal = np.asarray(args.goal, dtype=float)
+    free = None
+    flo_blocked = None
+    if args.formation:
+        from formopt.certify import certify
+        from formopt.flo import leader_obstacles, regions_from_certificate
+        from formopt.formation import load_formation
+
+        formation = load_formation(args.formation)
+        flo = leader_obstacles(grid, regions_from_certificate(certify(formation, args.method)))
+        free, flo_blocked = flo.free, flo.blocked
+        if grid.contains(goal):
+            r, c = grid.cell_of(goal)
+            if not grid.occupied[r, c] and flo_blocked[r, c]:
+                raise InfeasibleError(
+                    f"navfn: expected the goal outside the formation's FLO, got "
+                    f"({goal[0]:g}, {goal[1]:g}) in a cell where some robot would touch an "
+                    f"obstacle or leave the map"
+                )
+    if args.metric == "euclidean":
+        import skfmm  # noqa: F401 -- imported here so compute_s excludes it
+    from scipy import ndimage  # noqa: F401 -- likewise
+
+    t0 = time.perf_counter()
+    nf = navigation_function(grid, goal, free=free, metric=args.metric)
+    compute_s = time.perf_counter() - t0
+
+    if out is not None:
+        if out.suffix.lower() == ".npz":
+            np.savez_compressed(
+                out,
+                nf=nf.values,
+                resolution=np.float64(grid.resolution_m),
+                origin=np.asarray(grid.origin_xy, dtype=float),
+            )
+        else:
+            _write_png(out, grid, nf, flo_blocked)
+
+    reachable = int(np.isfinite(nf.values).sum())
+    if args.json:
+        print_json(
+            {"rows": grid.rows, "cols": grid.cols, "reachable_cells": reachable,
+             "compute_s": compute_s}
+        )
+    else:
+        finite = nf.values[np.isfinite(nf.values)]
+        print(
+            f"NF ({nf.metric}): {reachable} of {nf.values.size} cells reach the goal "
+            f"({goal[0]:g}, {goal[1]:g}); farthest {finite.max():.3f} m; "
+            f"{grid.rows} x {grid.cols} at {grid.resolution_m:g} m, {compute_s:.3f} s"
+            + (f"; wrote {out}" if out is not None else "")
+        )
+    return 0
+
+
+def _write_png(out, grid, nf, flo_blocked) -> None:
+    """Paper Fig. 8 style: the map (and FLO), NF level curves, the goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from formopt.plot import plot_navfn, save
+
+    fig = plot_navfn(grid, nf.values, flo_blocked=flo_blocked, goal=nf.goal_xy,
+                     title=f"navigation function ({nf.metric}) level curves, m")
+    save(fig, out)
+    plt.close(fig)
