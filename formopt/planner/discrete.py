@@ -1,0 +1,166 @@
+"""Discrete convergent dynamic window: sampled accelerations, vectorised exact check."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from formopt.planner.config import PlannerConfig
+from formopt.planner.problem import Evaluation, Problem, braking_command
+
+__all__ = ["PlanStep", "DiscretePlanner", "sample_window"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlanStep:
+    """The command of one control period and the checked plan it belongs to.
+
+    Attributes
+    ----------
+    accel : float (2,)
+        Leader acceleration, m/s²; apply it for ``accel_duration_s``, then 0 until the
+        next step (shorter than the period only when braking comes to rest early).
+    accel_duration_s : float
+    plan_positions : float (K, 2)
+        Samples of the whole checked continuous path (arc, then braking to rest).
+    stop_position : float (2,)
+        Where the plan comes to rest.
+    value : float
+        ``V`` at rest of the applied plan, ``(kp/2)·NF(stop)``.
+    discrete_value : float
+        Best value among the sampled admissible candidates.
+    continuous_value : float
+        Value of the NLP's solution (before the fallback decision); NaN if none.
+    solve_s : float
+        Wall time of this step, s.
+    fallback : bool
+        The continuous planner applied the discrete best (solver failure, check
+        failure, or a worse value); always False for the other kinds.
+    candidates, admissible : int
+        Sampled candidates and how many passed every check.
+    """
+
+    accel: np.ndarray
+    accel_duration_s: float
+    plan_positions: np.ndarray
+    stop_position: np.ndarray
+    value: float
+    discrete_value: float
+    continuous_value: float
+    solve_s: float
+    fallback: bool
+    candidates: int
+    admissible: int
+
+    def accel_at(self, t_s: float) -> np.ndarray:
+        """Acceleration ``t_s`` seconds into the control period."""
+        return self.accel if t_s < self.accel_duration_s else np.zeros(2)
+
+
+def sample_window(config: PlannerConfig) -> np.ndarray:
+    """Polar samples of the disc ``‖u‖ ≤ a_max``: the origin, then ``radii × angles``.
+
+    Radii grow quadratically so the small ``V̇ ≤ 0`` disc near rest (radius about
+    ``(kp/4)·‖∇NF‖``) holds many samples.
+    """
+    radii = config.accel_max * (np.arange(1, config.radii + 1) / config.radii) ** 2
+    angles = 2 * np.pi * np.arange(config.angles) / config.angles
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    disc = (radii[:, None, None] * ring[None, :, :]).reshape(-1, 2)
+    return np.concatenate([np.zeros((1, 2)), disc])
+
+
+class DiscretePlanner:
+    """Choose, among sampled admissible candidates, the one with least ``V`` at rest.
+
+    Built once from its config and maps; :meth:`step` needs nothing else. The only
+    state is the previous plan (:attr:`previous`).
+    """
+
+    kind = "discrete"
+
+    def __init__(
+        self,
+        config: PlannerConfig,
+        flo: Any,
+        nf: Any,
+        *,
+        problem: Problem | None = None,
+        previous: PlanStep | None = None,
+    ) -> None:
+        self.config = config
+        self.problem = Problem(config, flo, nf) if problem is None else problem
+        self.window = sample_window(config)
+        self.window.setflags(write=False)
+        self.previous = previous
+
+    def with_maps(self, flo: Any, nf: Any) -> DiscretePlanner:
+        """The same planner on changed maps, keeping the previous plan."""
+        return type(self)(self.config, flo, nf, previous=self.previous)
+
+    # --- one step ----------------------------------------------------------------
+    def candidates(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The window samples plus the braking continuation (last), and durations."""
+        cfg = self.config
+        brake, duration = braking_command(velocity, cfg.accel_max, cfg.control_period_s)
+        accel = np.concatenate([self.window, brake[None, :]])
+        durations = np.full(accel.shape[0], cfg.control_period_s)
+        durations[-1] = duration
+        return accel, durations
+
+    def evaluate(
+        self, position: np.ndarray, velocity: np.ndarray, *, best_only: bool = True
+    ) -> Evaluation:
+        """Evaluate the candidates of this step (``best_only``: pruned exact check)."""
+        accel, durations = self.candidates(velocity)
+        return self.problem.evaluate(position, velocity, accel, durations, best_only=best_only)
+
+    def _choose(self, ev: Evaluation, position: np.ndarray) -> int:
+        value = np.where(ev.admissible, ev.value, np.inf)
+        return int(np.argmin(value))
+
+    def step(self, position: Any, velocity: Any) -> PlanStep:
+        """Plan from the leader state; return the command for the next period."""
+        start = time.perf_counter()
+        position = np.asarray(position, dtype=float).reshape(2)
+        velocity = np.asarray(velocity, dtype=float).reshape(2)
+        ev = self.evaluate(position, velocity)
+        best = self._best(ev, position)
+        plan = self._plan(ev, best, time.perf_counter() - start)
+        self.previous = plan
+        return plan
+
+    def _best(self, ev: Evaluation, position: np.ndarray) -> int:
+        if not ev.admissible.any():
+            # Only reachable if the state left the previous plan (e.g. a disturbed
+            # leader): braking is then still the least harmful command.
+            return ev.accel.shape[0] - 1
+        return self._choose(ev, position)
+
+    def _plan(
+        self,
+        ev: Evaluation,
+        i: int,
+        solve_s: float,
+        *,
+        continuous_value: float = float("nan"),
+        fallback: bool = False,
+        discrete_value: float | None = None,
+    ) -> PlanStep:
+        best_value = np.where(ev.admissible, ev.value, np.inf).min()
+        return PlanStep(
+            accel=ev.accel[i].copy(),
+            accel_duration_s=float(ev.duration_s[i]),
+            plan_positions=ev.nodes[i].copy(),
+            stop_position=ev.stop[i].copy(),
+            value=float(ev.value[i]),
+            discrete_value=float(best_value if discrete_value is None else discrete_value),
+            continuous_value=continuous_value,
+            solve_s=solve_s,
+            fallback=fallback,
+            candidates=int(ev.accel.shape[0]),
+            admissible=int(ev.admissible.sum()),
+        )

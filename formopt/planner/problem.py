@@ -1,0 +1,428 @@
+"""The convergent dynamic window problem shared by every planner kind (paper Sec. III).
+
+A candidate applies a constant acceleration ``u`` for ``τ`` (the control period), then
+brakes at ``a_max`` along a straight line to rest. This module gives, vectorised over
+candidates: the exact (sound) path check against the FLO, the speed bound, a sound
+``V̇ ≤ 0`` check of the accelerating arc, and the objective ``V`` at rest.
+
+The navigation function used for ``V`` is the *cell-wise bilinear* interpolant of the
+NF's cell values (:class:`CellNavigation`); its gradient over a cell is an axis-aligned
+rectangle spanned by four corner gradients, which makes the ``V̇`` bound exact and
+``max‖∇NF‖`` computable. See ``docs/theory/cdwa.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from formopt.exceptions import InfeasibleError
+from formopt.planner.config import PlannerConfig
+
+__all__ = [
+    "CellNavigation",
+    "Evaluation",
+    "Problem",
+    "braking_command",
+    "check_consistency",
+    "check_reachable",
+]
+
+# Boxes are grown by this fraction of a cell so that a point computed with rounding
+# error on a cell boundary is still counted in both cells (closed cells).
+_BOX_EPS_CELLS = 1e-9
+# V̇ ≤ 0 is tested against this multiple of a_max·v_max: rounding of the exact zero
+# of "brake while exactly consistent" must not reject the always-safe command.
+_VDOT_EPS = 1e-9
+
+
+def _valid_cells(nf: Any, flo: Any | None) -> np.ndarray:
+    values = np.asarray(nf.values, dtype=float)
+    valid = np.isfinite(values) & np.asarray(nf.free, dtype=bool)
+    if flo is not None:
+        free = np.asarray(flo.free, dtype=bool)
+        if free.shape != values.shape:
+            raise InfeasibleError(
+                f"planner: expected the NF on the FLO's grid {free.shape}, got {values.shape}"
+            )
+        valid &= free
+    return valid
+
+
+@dataclass(frozen=True, eq=False)
+class CellNavigation:
+    """The NF as a bilinear function on every valid (free, finite) cell.
+
+    Corner values are means of the valid cells meeting at a grid vertex and connected
+    around it through shared edges, so the function is continuous on the free space
+    (two free cells touching only at a corner are not neighbours there).
+
+    Attributes
+    ----------
+    corners : float (4, rows, cols)
+        Values at the SW, SE, NW, NE corners of each cell (NaN on invalid cells).
+    grad_lo, grad_hi : float (2, rows, cols)
+        ``∇NF`` over a cell lies in ``[grad_lo, grad_hi]`` (component-wise).
+    valid : bool (rows, cols)
+        Cells where the leader may be: free and with a finite NF.
+    """
+
+    corners: np.ndarray
+    grad_lo: np.ndarray
+    grad_hi: np.ndarray
+    valid: np.ndarray
+    resolution_m: float
+    origin_xy: tuple[float, float]
+
+    @classmethod
+    def build(cls, nf: Any, flo: Any | None = None) -> CellNavigation:
+        """Build from a NavigationFunction (and the FLO whose free cells bound it)."""
+        valid = _valid_cells(nf, flo)
+        h = float(nf.resolution_m)
+        vals = np.where(valid, np.asarray(nf.values, dtype=float), np.nan)
+        p = np.pad(vals, 1, constant_values=np.nan)
+        # Vertex (i, j) touches padded cells a=SW, b=SE, c=NW, d=NE.
+        a, b, c, d = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+        fa, fb, fc, fd = (np.isfinite(x) for x in (a, b, c, d))
+        stack = np.stack([a, b, c, d])
+        count = np.isfinite(stack).sum(axis=0)
+        mean = np.where(count > 0, np.nansum(stack, axis=0) / np.maximum(count, 1), np.nan)
+        diag1 = fa & fd & ~fb & ~fc
+        diag2 = fb & fc & ~fa & ~fd
+        val_a = np.where(diag1, a, mean)
+        val_d = np.where(diag1, d, mean)
+        val_b = np.where(diag2, b, mean)
+        val_c = np.where(diag2, c, mean)
+        f00 = val_d[:-1, :-1]  # cell (r, c) is the NE cell of vertex (r, c)
+        f10 = val_c[:-1, 1:]  # ... the NW cell of vertex (r, c+1)
+        f01 = val_b[1:, :-1]  # ... the SE cell of vertex (r+1, c)
+        f11 = val_a[1:, 1:]  # ... the SW cell of vertex (r+1, c+1)
+        corners = np.where(valid, np.stack([f00, f10, f01, f11]), np.nan)
+        dx_bot, dx_top = (f10 - f00) / h, (f11 - f01) / h
+        dy_left, dy_right = (f01 - f00) / h, (f11 - f10) / h
+        lo = np.stack([np.minimum(dx_bot, dx_top), np.minimum(dy_left, dy_right)])
+        hi = np.stack([np.maximum(dx_bot, dx_top), np.maximum(dy_left, dy_right)])
+        lo = np.where(valid, lo, np.nan)
+        hi = np.where(valid, hi, np.nan)
+        for arr in (corners, lo, hi, valid):
+            arr.setflags(write=False)
+        return cls(corners, lo, hi, valid, h, tuple(float(v) for v in nf.origin_xy))
+
+    def max_gradient_norm(self) -> float:
+        """Exact ``max‖∇NF‖`` over the valid cells (a convex norm peaks at a corner)."""
+        if not self.valid.any():
+            return 0.0
+        gx = np.maximum(np.abs(self.grad_lo[0]), np.abs(self.grad_hi[0]))
+        gy = np.maximum(np.abs(self.grad_lo[1]), np.abs(self.grad_hi[1]))
+        return float(np.nanmax(np.hypot(gx, gy)))
+
+    def value(self, xy: np.ndarray) -> np.ndarray:
+        """NF at points ``xy`` (..., 2); ``inf`` outside valid cells."""
+        xy = np.asarray(xy, dtype=float)
+        h = self.resolution_m
+        fx = (xy[..., 0] - self.origin_xy[0]) / h
+        fy = (xy[..., 1] - self.origin_xy[1]) / h
+        rows, cols = self.valid.shape
+        ok = np.isfinite(fx) & np.isfinite(fy)
+        col = np.floor(np.where(ok, fx, -1)).astype(np.int64)
+        row = np.floor(np.where(ok, fy, -1)).astype(np.int64)
+        inside = ok & (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        rr, cc = np.where(inside, row, 0), np.where(inside, col, 0)
+        inside &= self.valid[rr, cc]
+        s, t = fx - col, fy - row
+        f00, f10, f01, f11 = (self.corners[k, rr, cc] for k in range(4))
+        out = f00 * (1 - s) * (1 - t) + f10 * s * (1 - t) + f01 * (1 - s) * t + f11 * s * t
+        return np.where(inside, out, np.inf)
+
+
+def braking_command(velocity: np.ndarray, accel_max: float, period_s: float):
+    """The always-admissible continuation: brake at ``a_max`` to rest, then hold.
+
+    Returns ``(accel (2,), duration_s)``; after ``duration_s`` the acceleration is 0.
+    """
+    v = np.asarray(velocity, dtype=float)
+    speed = float(np.hypot(v[0], v[1]))
+    if speed == 0.0:
+        return np.zeros(2), period_s
+    return -accel_max * v / speed, min(period_s, speed / accel_max)
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Per-candidate results of :meth:`Problem.evaluate` (arrays over candidates)."""
+
+    accel: np.ndarray  # (M, 2)
+    duration_s: np.ndarray  # (M,)
+    admissible: np.ndarray  # (M,) bool: path free, speed ok, V̇ ≤ 0
+    safe: np.ndarray  # (M,) bool: path free and speed ok (no V̇ condition)
+    value: np.ndarray  # (M,) V at rest; inf where not safe
+    stop: np.ndarray  # (M, 2) rest position
+    velocity_end: np.ndarray  # (M, 2) velocity after the accelerating arc
+    nodes: np.ndarray  # (M, K, 2) path samples: arc nodes then braking nodes
+
+
+class Problem:
+    """The shared CDWA problem on fixed maps (build once, evaluate each step).
+
+    Parameters
+    ----------
+    config : PlannerConfig
+    flo : LeaderObstacleMap
+        Its ``blocked`` mask is what the path must avoid (closed cells).
+    nf : NavigationFunction
+        Cell values in metres on the FLO's grid.
+    """
+
+    def __init__(self, config: PlannerConfig, flo: Any, nf: Any) -> None:
+        self.config = config
+        self.flo = flo
+        self.nf = nf
+        self.cells = CellNavigation.build(nf, flo)
+        check_consistency(config, nf, flo, cells=self.cells)
+        h = self.cells.resolution_m
+        self.resolution_m = h
+        self.origin_xy = self.cells.origin_xy
+        blocked = ~self.cells.valid
+        padded = np.pad(blocked, 1, constant_values=True).astype(np.int32)
+        sat = np.zeros((padded.shape[0] + 1, padded.shape[1] + 1), dtype=np.int32)
+        sat[1:, 1:] = padded.cumsum(0).cumsum(1)
+        self._sat = sat
+        self._sat_flat = sat.ravel()
+        self._rows, self._cols = blocked.shape
+        a, v, dt = config.accel_max, config.speed_max, config.control_period_s
+        self.arc_pieces = config.arc_pieces
+        # Braking pieces no longer than a cell at the largest stopping distance.
+        self.brake_pieces = int(np.clip(np.ceil(v * v / (2 * a) / h), 1, 48))
+        self._vdot_tol = _VDOT_EPS * a * v
+        self._box_eps = _BOX_EPS_CELLS * h
+        self._dt = dt
+        self._clearance: np.ndarray | None = None
+
+    # --- geometry -----------------------------------------------------------------
+    def boxes_free(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Whether every closed cell meeting the box ``[lo, hi]`` (..., 2), m, is valid."""
+        h = self.resolution_m
+        origin = np.asarray(self.origin_xy)
+        return self._boxes_free_cells((lo - origin) / h, (hi - origin) / h)
+
+    def _boxes_free_cells(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """:meth:`boxes_free` for boxes in cell units (x = column, y = row)."""
+        w = self._cols + 2
+        limit = np.array([self._cols + 1, self._rows + 1], dtype=float)
+        # Padded index = cell + 1; anything beyond the map lands on the blocked ring,
+        # and NaN corners are sent to the ring too (lo to 0, hi to the far side).
+        ilo = np.clip(np.floor(lo) + 1, 0, limit)
+        ihi = np.clip(np.floor(hi) + 1, 0, limit)
+        np.nan_to_num(ilo, copy=False, nan=0.0)
+        np.nan_to_num(ihi, copy=False, nan=float(max(self._rows, self._cols) + 1))
+        ihi = np.minimum(ihi, limit)
+        ilo = ilo.astype(np.intp)
+        ihi = ihi.astype(np.intp) + 1
+        s = self._sat_flat
+        w1 = w + 1
+        c0, r0 = ilo[..., 0], ilo[..., 1] * w1
+        c1, r1 = ihi[..., 0], ihi[..., 1] * w1
+        count = s[r1 + c1] - s[r0 + c1] - s[r1 + c0] + s[r0 + c0]
+        return count == 0
+
+    def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(row, col)`` of points ``xy`` (..., 2), clipped into the grid."""
+        xy = np.asarray(xy, dtype=float)
+        h = self.resolution_m
+        col = np.floor((xy[..., 0] - self.origin_xy[0]) / h)
+        row = np.floor((xy[..., 1] - self.origin_xy[1]) / h)
+        col = np.clip(np.nan_to_num(col), 0, self._cols - 1).astype(np.int64)
+        row = np.clip(np.nan_to_num(row), 0, self._rows - 1).astype(np.int64)
+        return row, col
+
+    def point_free(self, xy: np.ndarray) -> np.ndarray:
+        """Whether points ``xy`` (..., 2) lie in valid cells only (closed cells)."""
+        xy = np.asarray(xy, dtype=float)
+        return self.boxes_free(xy - self._box_eps, xy + self._box_eps)
+
+    def _gradient_boxes(self, r0: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient rectangles of the valid cells within ``reach`` of ``r0``: (C, 2) each."""
+        h = self.resolution_m
+        x0, y0 = self.origin_xy
+        c0 = int(np.clip(np.floor((r0[0] - reach - x0) / h), 0, self._cols - 1))
+        c1 = int(np.clip(np.floor((r0[0] + reach - x0) / h), 0, self._cols - 1))
+        q0 = int(np.clip(np.floor((r0[1] - reach - y0) / h), 0, self._rows - 1))
+        q1 = int(np.clip(np.floor((r0[1] + reach - y0) / h), 0, self._rows - 1))
+        sl = (slice(q0, q1 + 1), slice(c0, c1 + 1))
+        valid = self.cells.valid[sl]
+        lo = self.cells.grad_lo[(slice(None),) + sl][:, valid].T
+        hi = self.cells.grad_hi[(slice(None),) + sl][:, valid].T
+        return lo, hi
+
+    @staticmethod
+    def _support(w: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """``max_g g·w`` over the union of rectangles ``[lo, hi]``, for w (M, 2)."""
+        if len(lo) == 0:
+            return np.zeros(w.shape[0])
+        wx, wy = w[:, 0:1], w[:, 1:2]
+        sx = np.maximum(wx * lo[None, :, 0], wx * hi[None, :, 0])
+        sy = np.maximum(wy * lo[None, :, 1], wy * hi[None, :, 1])
+        return (sx + sy).max(axis=1)
+
+    # --- candidates -------------------------------------------------------------
+    def evaluate(
+        self,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        accel: np.ndarray,
+        duration_s: np.ndarray | None = None,
+        *,
+        best_only: bool = False,
+    ) -> Evaluation:
+        """Check and score candidates ``accel`` (M, 2) from state ``(position, velocity)``.
+
+        ``duration_s`` (M,) defaults to the control period. With ``best_only`` the
+        exact path check runs in order of increasing value and stops at the first
+        candidate that passes: the least-value admissible candidate is the same as with
+        the full check, but ``safe``/``admissible`` are True only for checked ones.
+        """
+        cfg = self.config
+        a = cfg.accel_max
+        r0 = np.asarray(position, dtype=float).reshape(2)
+        v0 = np.asarray(velocity, dtype=float).reshape(2)
+        U = np.asarray(accel, dtype=float).reshape(-1, 2)
+        m = U.shape[0]
+        tau = np.full(m, self._dt) if duration_s is None else np.asarray(duration_s, float)
+        tcol = tau[:, None]
+        v1 = v0 + U * tcol
+        r1 = r0 + v0 * tcol + 0.5 * U * tcol**2
+        s1 = np.hypot(v1[:, 0], v1[:, 1])
+        unorm = np.hypot(U[:, 0], U[:, 1])
+        speed_ok = s1 <= cfg.speed_max * (1 + 1e-12)
+        direction = v1 / np.where(s1 > 0, s1, 1.0)[:, None]
+        stop_len = s1 * s1 / (2 * a)
+        stop = r1 + direction * stop_len[:, None]
+
+        # V̇ on the arc ≤ ṙ·u + (kp/2)·max_g g·ṙ: convex in t, so check both ends.
+        reach = float(np.hypot(*v0) * tau.max() + 0.5 * unorm.max() * tau.max() ** 2)
+        glo, ghi = self._gradient_boxes(r0, reach + 2 * self._box_eps)
+        half_kp = 0.5 * cfg.kp
+        vdot0 = U @ v0 + half_kp * self._support(v0[None, :], glo, ghi)[0]
+        vdot1 = np.einsum("ij,ij->i", U, v1) + half_kp * self._support(v1, glo, ghi)
+        vdot_ok = (vdot0 <= self._vdot_tol) & (vdot1 <= self._vdot_tol)
+
+        # The stop must be in a valid cell (the path check confirms it); inf elsewhere.
+        value = half_kp * self.cells.value(stop)
+        nodes = np.full((m, self.arc_pieces + self.brake_pieces + 1, 2), np.nan)
+        path_ok = np.zeros(m, dtype=bool)
+        if best_only:
+            pending = np.flatnonzero(speed_ok & vdot_ok & np.isfinite(value))
+            pending = pending[np.argsort(value[pending], kind="stable")]
+            chunk = 32
+            while pending.size:
+                idx, pending = pending[:chunk], pending[chunk:]
+                ok, nodes[idx] = self._path(r0, v0, U[idx], tau[idx], direction[idx],
+                                            stop_len[idx], unorm[idx])
+                path_ok[idx] = ok
+                if ok.any():
+                    break
+                chunk *= 4
+        else:
+            path_ok, nodes = self._path(r0, v0, U, tau, direction, stop_len, unorm)
+        safe = speed_ok & path_ok
+        value = np.where(safe, value, np.inf)
+        return Evaluation(
+            accel=U,
+            duration_s=tau,
+            admissible=safe & vdot_ok,
+            safe=safe,
+            value=value,
+            stop=stop,
+            velocity_end=v1,
+            nodes=nodes,
+        )
+
+    def _path(self, r0, v0, U, tau, direction, stop_len, unorm):
+        """Exact path check of candidates: (ok (M,), path nodes (M, K, 2) in m)."""
+        ka, kb = self.arc_pieces, self.brake_pieces
+        h = self.resolution_m
+        origin = np.asarray(self.origin_xy)
+        p0 = (r0 - origin) / h
+        t = tau[:, None] * (np.arange(ka + 1) / ka)[None, :]
+        arc = p0 + (v0 / h) * t[..., None] + (0.5 / h) * U[:, None, :] * t[..., None] ** 2
+        frac = (np.arange(1, kb + 1) / kb)[None, :, None]
+        brake = arc[:, -1:, :] + ((direction * stop_len[:, None]) / h)[:, None, :] * frac
+        cells = np.concatenate([arc, brake], axis=1)
+        lo = np.minimum(cells[:, :-1], cells[:, 1:])
+        hi = np.maximum(cells[:, :-1], cells[:, 1:])
+        # A parabola leaves its chord by exactly ‖u‖·(τ/K)²/8 at most; braking is straight.
+        grow = np.full((U.shape[0], ka + kb, 1), _BOX_EPS_CELLS)
+        grow[:, :ka, 0] += (unorm * (tau / ka) ** 2 / (8 * h))[:, None]
+        ok = self._boxes_free_cells(lo - grow, hi + grow).all(axis=1)
+        return ok, cells * h + origin
+
+    # --- values -----------------------------------------------------------------
+    def clf(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """``V(x) = ½‖ṙ‖² + (kp/2)·NF(r)`` (vectorised over leading axes)."""
+        v = np.asarray(velocity, dtype=float)
+        return 0.5 * (v**2).sum(-1) + 0.5 * self.config.kp * self.cells.value(position)
+
+    def clearance(self) -> np.ndarray:
+        """Distance (m) from each cell centre to the nearest invalid cell's centre."""
+        if self._clearance is None:
+            self._clearance = ndimage.distance_transform_edt(
+                np.pad(self.cells.valid, 1, constant_values=False)
+            )[1:-1, 1:-1] * self.resolution_m
+        return self._clearance
+
+
+def check_consistency(
+    config: PlannerConfig, nf: Any, flo: Any | None = None, *, cells: CellNavigation | None = None
+) -> None:
+    """Raise InfeasibleError unless ``a_max ≥ (kp/2)·max‖∇NF‖`` (braking decreases V)."""
+    cells = CellNavigation.build(nf, flo) if cells is None else cells
+    g = cells.max_gradient_norm()
+    need = 0.5 * config.kp * g
+    if not config.accel_max >= need:
+        raise InfeasibleError(
+            f"planner: expected accel_max >= (kp/2)·max‖∇NF‖ = {need:.6g} m/s² "
+            f"(kp = {config.kp:g}, max‖∇NF‖ = {g:.6g}) so that braking decreases V, "
+            f"got accel_max = {config.accel_max:g} m/s²"
+        )
+
+
+def check_reachable(flo: Any, nf: Any, start: Any, goal: Any) -> None:
+    """Raise InfeasibleError naming the reason if the leader cannot go from start to goal.
+
+    Reasons: start or goal outside the map or touching a FLO cell (closed cells), a NF
+    undefined at the start, or no 4-connected chain of free cells joining them (paths
+    through a shared corner touch the blocked cells there).
+    """
+    cells = CellNavigation.build(nf, flo)
+    valid = cells.valid
+    h = cells.resolution_m
+    x0, y0 = cells.origin_xy
+    eps = _BOX_EPS_CELLS * h
+    pts = {}
+    for name, p in (("start", start), ("goal", goal)):
+        xy = np.asarray(p, dtype=float).reshape(-1)
+        if xy.shape != (2,) or not np.isfinite(xy).all():
+            raise InfeasibleError(f"planner: expected {name} as finite (x, y), got {p!r}")
+        c0, c1 = (int(np.floor((xy[0] + s - x0) / h)) for s in (-eps, eps))
+        r0, r1 = (int(np.floor((xy[1] + s - y0) / h)) for s in (-eps, eps))
+        rows, cols = valid.shape
+        if min(r0, c0) < 0 or r1 >= rows or c1 >= cols:
+            raise InfeasibleError(f"planner: {name} {tuple(xy)} lies outside the map")
+        free = np.asarray(flo.free, dtype=bool)
+        if not free[r0 : r1 + 1, c0 : c1 + 1].all():
+            raise InfeasibleError(f"planner: {name} {tuple(xy)} lies in the FLO")
+        if not valid[r0 : r1 + 1, c0 : c1 + 1].all():
+            raise InfeasibleError(
+                f"planner: {name} {tuple(xy)} has no finite navigation function "
+                f"(not connected to the goal)"
+            )
+        pts[name] = (r0, c0)
+    labels, _ = ndimage.label(valid)  # default structure: 4-connectivity
+    if labels[pts["start"]] != labels[pts["goal"]]:
+        raise InfeasibleError(
+            f"planner: goal {tuple(np.asarray(goal, float))} is not connected to start "
+            f"{tuple(np.asarray(start, float))} in the FLO's free space"
+        )
