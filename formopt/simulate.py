@@ -158,6 +158,7 @@ class SimulationResult:
     actuator_violation: np.ndarray   # (steps, n) bool
     control_t: np.ndarray            # (control_steps,)
     leader_accel: np.ndarray         # (control_steps, 2)
+    leader_values: np.ndarray        # V(x(t)) of the leader's actual state (control_steps,)
     leader_plan_values: np.ndarray   # V at rest of the applied plan (control_steps,)
     discrete_values: np.ndarray      # best discrete candidate's V (control_steps,)
     solve_s: np.ndarray              # (control_steps,)
@@ -385,7 +386,8 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         )
     planner = make_planner(_planner_config(scenario, kind), maps.flo, maps.nf)
 
-    ctl_t, ctl_a, vals, dvals, solve, fb, cand, adm, plans = ([] for _ in range(9))
+    ctl_t, ctl_a, vals, dvals, solve, fb, cand, adm, plans, vnow = ([] for _ in range(10))
+    kp = scenario.planner.kp
     goal = np.asarray(scenario.goal)
     tol = scenario.goal_tolerance_m
     reached, t_goal = False, None
@@ -411,6 +413,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         a = np.asarray(step.accel, dtype=float).reshape(2)
         a_over = float(np.linalg.norm(a)) > a_max * (1 + ACCEL_TOLERANCE)
         ctl_t.append(k * dt)
+        vnow.append(0.5 * float(V[ld] @ V[ld]) + 0.5 * kp * float(maps.nf.value(P[ld])))
         ctl_a.append(a)
         vals.append(float(step.value))
         dvals.append(float(step.discrete_value))
@@ -463,6 +466,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         actuator_violation=np.array(act),
         control_t=np.array(ctl_t),
         leader_accel=np.array(ctl_a).reshape(-1, 2),
+        leader_values=np.array(vnow),
         leader_plan_values=np.array(vals),
         discrete_values=np.array(dvals),
         solve_s=np.array(solve),

@@ -1,0 +1,134 @@
+"""``formopt run SCENARIO.toml``: simulate a scenario in closed loop, write its outputs.
+
+Files in ``--out DIR`` (DESIGN.md): ``trajectory.npz`` (``t``, ``positions``,
+``names``, ``body_radius`` and the monitors), ``summary.json`` (= what ``--json``
+prints) and the figures ``run.png`` (paper Fig. 7), ``flo_nf_path.png`` (Fig. 8),
+``deviation.png``, ``values.png``; ``--animate`` adds ``run.gif``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formopt.commands._io import output_dir, print_json, record_outputs
+
+__all__ = ["run", "write_outputs", "FILES", "FIGURES"]
+
+FIGURES = ("run.png", "flo_nf_path.png", "deviation.png", "values.png")
+FILES = ("trajectory.npz", "summary.json", *FIGURES)
+
+
+def save_trajectory(path: Path, result: Any) -> None:
+    """``trajectory.npz``: the DESIGN arrays plus what a reader needs to re-check the run."""
+    np.savez_compressed(
+        path,
+        t=result.t,
+        positions=result.positions,
+        names=np.array(result.names),
+        body_radius=result.body_radius,
+        body_positions=result.body_positions,
+        velocities=result.velocities,
+        planning_body_radius=result.planning_body_radius,
+        radius=result.radius,
+        offsets_from_leader=result.offsets_from_leader,
+        deviation=result.deviation,
+        clearance=result.clearance,
+        control_t=result.control_t,
+        leader_accel=result.leader_accel,
+        leader_values=result.leader_values,
+        leader_plan_values=result.leader_plan_values,
+        discrete_values=result.discrete_values,
+        solve_s=result.solve_s,
+        fallbacks=result.fallbacks,
+    )
+
+
+def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") -> list[Path]:
+    """The run's figures as PNG (and GIF) in ``out``; returns the written paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from formopt import plot
+
+    sc = result.scenario
+    grid = sc.grid
+    flo = result.flo.blocked
+    common = dict(offsets=result.offsets_from_leader, leader_index=result.leader_index,
+                  goal=sc.goal)
+    written = []
+    figs = {
+        "run.png": plot.plot_run(grid, flo, result.positions, result.names, result.radius,
+                                 result.planning_body_radius, t=result.t, **common),
+        "flo_nf_path.png": plot.plot_flo_nf_path(grid, flo, result.nf.values,
+                                                 result.positions[:, result.leader_index],
+                                                 goal=sc.goal),
+        "deviation.png": plot.plot_deviation(result.t, result.deviation, result.radius,
+                                             result.names),
+        "values.png": plot.plot_values(
+            result.control_t,
+            {"V(x(t))": result.leader_values, "V(x(T)) of the plan": result.leader_plan_values},
+        ),
+    }
+    for name, fig in figs.items():
+        written.append(plot.save(fig, out / f"{prefix}{name}"))
+        plt.close(fig)
+    if animate:
+        written.append(plot.animate_run(grid, flo, result.positions, result.names,
+                                        result.radius, result.planning_body_radius,
+                                        out / f"{prefix}run.gif", t=result.t, **common))
+    return written
+
+
+def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool) -> list[Path]:
+    """Write trajectory, summary and figures of one run into ``out``."""
+    traj = out / "trajectory.npz"
+    save_trajectory(traj, result)
+    summ = out / "summary.json"
+    summ.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    paths = [traj, summ, *write_figures(out, result, animate=animate)]
+    record_outputs(paths)
+    return paths
+
+
+def describe(summary: dict) -> str:
+    """A few human-readable lines about a run."""
+    goal = (f"reached the goal in {summary['time_to_goal_s']:.2f} s"
+            if summary["reached_goal"] else "did not reach the goal")
+    s = summary["solve_ms"]
+    return (
+        f"{summary['planner']} planner: {goal}; path {summary['path_length_m']:.2f} m; "
+        f"collisions {summary['collisions']}, UR violations {summary['ur_violations']}, "
+        f"actuator violations {summary['actuator_violations']}; min clearance "
+        f"{summary['min_clearance_m']:.3f} m\n"
+        f"solve ms median {s['median']:.2f} / p95 {s['p95']:.2f} / max {s['max']:.2f}; "
+        f"fallbacks {summary['fallbacks']}; {summary['simulated_s']:.1f} s simulated in "
+        f"{summary['wall_s']:.1f} s"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load, check feasibility, simulate, report; write outputs with ``--out``."""
+    from formopt.scenario import load_scenario
+    from formopt.simulate import simulate
+
+    scenario = load_scenario(args.scenario)
+    names = FILES + (("run.gif",) if args.animate else ())
+    out = output_dir(args.out, names, args.force) if args.out else None
+    result = simulate(scenario, planner_kind=args.planner, progress=True)
+    summary = result.summary()
+    summary["scenario"] = str(args.scenario)
+    written = write_outputs(out, result, summary, animate=args.animate) if out else []
+    if args.json:
+        print_json(summary)
+    else:
+        print(describe(summary))
+        if written:
+            print(f"wrote {len(written)} files to {out}")
+    return 0
