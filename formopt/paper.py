@@ -66,7 +66,9 @@ OBSTACLES: tuple[tuple[float, float, float, float], ...] = (
     (8.0, 9.0, 1.0, 1.6),    # texture: a block at the bottom edge
 )
 START = (2.5, 3.0)
-GOAL = (13.0, 5.0)
+# The goal sits on a cell centre, where the octile NF is exactly 0, so the leader can
+# come to rest on it.
+GOAL = (13.05, 5.05)
 SLOT_XY = (7.0, 5.0)
 RIDGE_X = (8.0, 9.0)
 
@@ -118,7 +120,7 @@ dt_s = 0.01
 kind = "discrete"
 control_period_s = 0.1
 speed_max = 1.0
-kp = 1.0
+kp = 0.4              # CLF weight: (kp/2)·max‖∇NF‖ must not exceed leader_accel_max
 
 [disturbance]
 model = "none"        # the paper's simulation sets the disturbances to zero

@@ -37,6 +37,7 @@ __all__ = [
     "deviations_from_positions",
     "save",
     "map_image",
+    "new_figure",
 ]
 
 FREE_RGB = (1.0, 1.0, 1.0)
@@ -54,6 +55,15 @@ def _new_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Ax
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
     return fig, fig.add_subplot()
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, *,
+               figsize: tuple[float, float] | None = None) -> tuple[Figure, np.ndarray]:
+    """An Agg figure with a grid of axes (array of shape ``(nrows, ncols)``) to draw into."""
+    fig = Figure(figsize=figsize or (6.0 * ncols, 4.0 * nrows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.asarray(fig.subplots(nrows, ncols, squeeze=False))
+    return fig, axes
 
 
 def _map_figsize(grid: OccupancyGrid) -> tuple[float, float]:
@@ -340,12 +350,19 @@ def deviations_from_positions(positions: np.ndarray, offsets: np.ndarray,
 
 
 # --- runs ----------------------------------------------------------------------------
-def _circle_steps(steps: int, t: np.ndarray | None, every_s: float | None,
+def _circle_steps(leader: np.ndarray, t: np.ndarray | None, every_s: float | None,
                   count: int) -> np.ndarray:
+    """Steps at which to draw the regions: every ``every_s`` seconds, else evenly spaced
+    along the leader's path (so a slow approach does not pile circles up)."""
+    steps = leader.shape[0]
     if every_s is not None and t is not None and every_s > 0:
         marks = np.arange(float(t[0]), float(t[-1]) + 1e-12, every_s)
         return np.unique(np.clip(np.searchsorted(t, marks), 0, steps - 1))
-    return np.unique(np.linspace(0, steps - 1, max(count, 2)).round().astype(int))
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(leader, axis=0), axis=1))))
+    if not arc[-1] > 0:
+        return np.unique(np.linspace(0, steps - 1, max(count, 2)).round().astype(int))
+    marks = np.linspace(0.0, arc[-1], max(count, 2))
+    return np.unique(np.clip(np.searchsorted(arc, marks), 0, steps - 1))
 
 
 def _draw_robots(ax: Axes, pos: np.ndarray, names: tuple[str, ...], reach: np.ndarray,
@@ -378,7 +395,7 @@ def plot_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.
     The circles have radius ``radius + body``; they are centred at each robot's
     perfect-formation position ``r_leader + D_i`` when ``offsets`` is given (where the
     certificate puts them), otherwise at the robot itself. ``every_s`` (with ``t``)
-    spaces them in time, else ``circles`` are spread evenly over the run.
+    spaces them in time, else ``circles`` are spread evenly along the leader's path.
     """
     pos = _trajectories(positions)
     steps, n, _ = pos.shape
@@ -388,7 +405,8 @@ def plot_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.
     tt = None if t is None else np.asarray(t, dtype=float)
     fig, ax = _new_axes(ax, _map_figsize(grid))
     _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
-    _draw_robots(ax, pos, label, reach, d, leader_index, _circle_steps(steps, tt, every_s, circles))
+    marks = _circle_steps(pos[:, leader_index], tt, every_s, circles)
+    _draw_robots(ax, pos, label, reach, d, leader_index, marks)
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
     _legend(ax)
