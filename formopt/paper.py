@@ -221,7 +221,8 @@ class MethodResult:
     """One certification method through the whole pipeline.
 
     ``certificate`` → ``flo`` (with ``regions``) → ``nf`` over the FLO's free cells →
-    ``run`` (closed loop with these regions; ``None`` when not simulated).
+    ``run`` (closed loop with these regions, the scenario's disturbances; ``None`` when
+    not simulated) and ``stress_run`` (the same under the ``worst`` disturbance model).
     """
 
     method: str
@@ -230,6 +231,7 @@ class MethodResult:
     flo: Any
     nf: Any
     run: Any | None
+    stress_run: Any | None = None
     compute_s: dict[str, float] = field(default_factory=dict)
 
     def slot(self, x: float = SLOT_XY[0]) -> tuple[tuple[float, float], ...]:
@@ -258,7 +260,8 @@ def _paper_gain(cert: Any) -> tuple[float, float]:
 
 
 def reproduce(scenario: Any, *, methods: Sequence[str] = ("paper", "exact"),
-              simulate_runs: bool = True, progress: bool = False) -> PaperReproduction:
+              simulate_runs: bool = True, stress: bool = True,
+              progress: bool = False) -> PaperReproduction:
     """Run Section IV for each certification method: certify, FLO, NF, closed loop.
 
     Parameters
@@ -268,6 +271,10 @@ def reproduce(scenario: Any, *, methods: Sequence[str] = ("paper", "exact"),
         is replaced by each of ``methods`` in turn.
     simulate_runs : bool
         Also simulate the closed loop (the slow part).
+    stress : bool
+        With ``simulate_runs``, also run each method under the worst-case disturbance
+        (bang-bang at the bounds, pushing each follower outward): beyond the paper,
+        which ran without disturbances.
     """
     from formopt.certify import certify
     from formopt.flo import leader_obstacles, regions_from_certificate
@@ -287,15 +294,22 @@ def reproduce(scenario: Any, *, methods: Sequence[str] = ("paper", "exact"),
         t0 = time.perf_counter()
         nf = navigation_function(scenario.grid, scenario.goal, free=flo.free)
         times["navfn"] = time.perf_counter() - t0
-        run = None
+        run = stress_run = None
         if simulate_runs:
+            from formopt.scenario import DisturbanceSettings
             from formopt.simulate import simulate
 
             t0 = time.perf_counter()
-            run = simulate(dataclasses.replace(scenario, certify_method=method),
-                           progress=progress)
+            posed = dataclasses.replace(scenario, certify_method=method)
+            run = simulate(posed, progress=progress)
             times["simulate"] = time.perf_counter() - t0
-        results[method] = MethodResult(method, cert, regions, flo, nf, run, times)
+            if stress:
+                t0 = time.perf_counter()
+                worst = dataclasses.replace(
+                    posed, disturbance=DisturbanceSettings("worst", scenario.disturbance.seed))
+                stress_run = simulate(worst, progress=progress)
+                times["simulate_worst"] = time.perf_counter() - t0
+        results[method] = MethodResult(method, cert, regions, flo, nf, run, stress_run, times)
     gain_unrounded, gain_paper = math.nan, math.nan
     if "paper" in results:
         gain_unrounded, gain_paper = _paper_gain(results["paper"].certificate)

@@ -37,7 +37,7 @@ INPUTS = ("inputs/paper.toml", "inputs/paper_triangle.toml", "inputs/maps/paper.
           "inputs/maps/paper.pgm")
 OUTPUT_NAMES = (*FIGURES.values(), "report.md", *INPUTS)
 METHODS = ("paper", "exact")
-LABEL = {"paper": "paper's bound (Example 2.10)", "exact": "exact (formopt)"}
+LABEL = {"paper": "paper's bound (Example 2.10)", "exact": "exact bound (formopt)"}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,7 +99,7 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
     fig, axes = plot.new_figure(2, 1, figsize=(9.0, 9.5))
     for ax, method in zip(axes[:, 0], METHODS, strict=True):
         plot.plot_flo(grid, m[method].flo.blocked, ax=ax, start=START, goal=GOAL,
-                      title=f"FLO, regions by the {LABEL[method]}")
+                      title=f"FLO with the {LABEL[method]}")
         width = sum(b - a for a, b in m[method].slot())
         _note(ax, f"slot at (7, 5): {width:.1f} m", SLOT_XY, (7.6, 7.3))
     paths["flo"] = plot.save(fig, out / FIGURES["flo"])
@@ -109,7 +109,7 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
         fig = plot.plot_run(grid, m[method].flo.blocked, r.positions, r.names, r.radius,
                             r.body_radius, offsets=r.offsets_from_leader,
                             leader_index=r.leader_index, goal=GOAL, circles=14,
-                            title=f"trajectories, regions by the {LABEL[method]}")
+                            title=f"trajectories and regions, {LABEL[method]}")
         paths[key] = plot.save(fig, out / FIGURES[key])
 
     for method, key in (("paper", "flo_nf_path"), ("exact", "flo_nf_path_exact")):
@@ -124,10 +124,10 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
 
     fig, axes = plot.new_figure(2, 1, figsize=(8.0, 7.0))
     for ax, method in zip(axes[:, 0], METHODS, strict=True):
-        r = m[method].run
+        r = m[method].stress_run
         plot.plot_deviation(r.t, r.deviation, r.radius, r.names, ax=ax,
-                            title=f"deviation vs certified radius ({LABEL[method]}, "
-                                  f"disturbance {sc.disturbance.model})")
+                            title=f"worst-case disturbance: deviation vs certified radius "
+                                  f"({LABEL[method]})")
     paths["deviation"] = plot.save(fig, out / FIGURES["deviation"])
 
     fig = plot.plot_values({k: m[k].run.control_t for k in METHODS},
@@ -250,6 +250,29 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         "(`formopt run inputs/paper.toml --json`); collisions and clearances are checked "
         "against the true map at every step, the leader against this report's FLO grid.",
         "",
+        "## Beyond the paper: the worst-case disturbance",
+        "",
+        "The paper simulates without disturbances, so its robots sit at the centres of their "
+        "regions. The same runs under `[disturbance] model = \"worst\"` (bang-bang at the "
+        "bound 1/24, aligned to push each follower outward) test the regions themselves:",
+        "",
+        f"| | {LABEL['paper']} | {LABEL['exact']} |",
+        "|---|---|---|",
+    ]
+    worst = {k: m[k].stress_run.summary() for k in METHODS}
+    for name, key, digits in (("reached goal", "reached_goal", None),
+                              ("collisions", "collisions", None),
+                              ("UR violations", "ur_violations", None),
+                              ("max deviation / certified radius", "max_deviation_to_radius", 3),
+                              ("min clearance, m", "min_clearance_m", 3)):
+        cells = [str(worst[k][key]) if digits is None else _fmt(worst[k][key], digits)
+                 for k in METHODS]
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
+    lines += [
+        "",
+        "A ratio near 1 means the region is tight (the disturbance drives the follower to its "
+        "edge); a small ratio measures how conservative the bound is.",
+        "",
         "## Figures",
         "",
         f"- `{FIGURES['obstacles']}` — the obstacle set O (paper Fig. 4).",
@@ -261,7 +284,8 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         "the three robots with circles of the region sizes (Fig. 7).",
         f"- `{FIGURES['flo_nf_path']}`, `{FIGURES['flo_nf_path_exact']}` — FLO, NF level "
         "curves and leader path (Fig. 8).",
-        f"- `{FIGURES['deviation']}` — each follower's deviation against its certified radius.",
+        f"- `{FIGURES['deviation']}` — under the worst-case disturbance, each follower's "
+        "deviation against its certified radius.",
         f"- `{FIGURES['values']}` — the control Lyapunov function along both runs.",
         "",
         "## Compute time",
@@ -269,7 +293,7 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         "| step | " + " | ".join(METHODS) + " |",
         "|---|---|---|",
     ]
-    for step in ("certify", "flo", "navfn", "simulate"):
+    for step in ("certify", "flo", "navfn", "simulate", "simulate_worst"):
         lines.append(f"| {step}, s | " + " | ".join(
             _fmt(m[k].compute_s.get(step), 3) for k in METHODS) + " |")
     lines.append("")
