@@ -202,16 +202,133 @@ def _right_distance(src: np.ndarray, cap: int) -> np.ndarray:
     return dist.astype(dtype)
 
 
-def _blocked_box(
-    source: np.ndarray,
+def _pack_rows_strided(buf: np.ndarray, words: int) -> np.ndarray:
+    """Pack ``64·words`` 0/1 rows: bit ``k`` of ``out[w, c]`` is row ``k·words + w``.
+
+    With this stride a shift by ``dr`` rows is a shift by ``dr`` word rows, plus one bit
+    for the rows that wrap around, so vertical moves cost no per-word bit shifting.
+    """
+    u = buf.reshape(8, 8, words, buf.shape[1])
+    by = u[:, 0].copy()
+    for j in range(1, 8):
+        by |= u[:, j] << np.uint8(j)
+    return np.ascontiguousarray(by.transpose(1, 2, 0)).view("<u8")[..., 0]
+
+
+def _unpack_rows_strided(words_arr: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_pack_rows_strided`: a bool array of ``64·words`` rows."""
+    s, n = words_arr.shape
+    by = words_arr.astype("<u8", copy=False).view(np.uint8).reshape(s, n, 8).transpose(2, 0, 1)
+    out = np.empty((8, 8, s, n), dtype=np.uint8)
+    for j in range(8):
+        np.bitwise_and(by >> np.uint8(j), np.uint8(1), out=out[:, j])
+    return out.reshape(64 * s, n).view(bool)
+
+
+def _blocked_bits(
+    occupied: np.ndarray, unknown: np.ndarray | None, kernels: Sequence[CellSpans]
+) -> np.ndarray:
+    """Blocked flags of the whole grid, 64 leader cells per machine word.
+
+    Same result as :func:`_blocked_box` over the whole grid. Rows are packed with a
+    stride (:func:`_pack_rows_strided`), so a kernel row ``dr`` is a slice of a table of
+    pre-shifted word rows; a span ``[lo, hi]`` is the OR of two blocks of a sparse table
+    ``T_j[c] = OR(src[c : c + 2^j])`` along the columns. Each kernel row costs two
+    in-place ORs over ``rows·cols/64`` words.
+    """
+    rows, cols = occupied.shape
+    out = np.ones((rows, cols), dtype=bool)
+    dr_min = min(int(k.dr.min()) for k in kernels)
+    dr_max = max(int(k.dr.max()) for k in kernels)
+    lo_min = min(int(k.lo.min()) for k in kernels)
+    hi_max = max(int(k.hi.max()) for k in kernels)
+    va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
+    vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
+    if va1 <= va0 or vb1 <= vb0:
+        return out
+    words = -(-rows // 64)
+    buf = np.zeros((64 * words, cols), dtype=np.uint8)
+    if unknown is None:
+        buf[:rows] = occupied
+    else:
+        np.logical_or(occupied, unknown, out=buf[:rows].view(bool))
+    x = _pack_rows_strided(buf, words)
+    # Word row w + dr of the source, for w in [0, words) and every kernel dr: row
+    # k·words + w + dr is bit k + q of word row (w + dr) mod words, q = (w + dr) // words.
+    wp = np.arange(dr_min, words + dr_max)
+    q, rem = np.divmod(wp, words)
+    y = x[rem]
+    for qv in np.unique(q).tolist():
+        sel = slice(int(np.searchsorted(q, qv)), int(np.searchsorted(q, qv, side="right")))
+        if abs(qv) >= 64:
+            y[sel] = 0
+        elif qv > 0:
+            y[sel] >>= np.uint64(qv)
+        elif qv < 0:
+            y[sel] <<= np.uint64(-qv)
+    widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
+    tables = [y]
+    while 2 ** len(tables) <= max(widths):
+        step = 2 ** (len(tables) - 1)
+        t = tables[-1].copy()
+        t[:, :-step] |= tables[-1][:, step:]
+        tables.append(t)
+    acc = np.zeros((words, vb1 - vb0), dtype=np.uint64)
+    for k in kernels:
+        for d, lo, hi in zip(k.dr.tolist(), k.lo.tolist(), k.hi.tolist(), strict=True):
+            j = (hi - lo + 1).bit_length() - 1
+            t = tables[j]
+            r = d - dr_min
+            acc |= t[r : r + words, vb0 + lo : vb1 + lo]
+            c = hi - 2**j + 1
+            if c != lo:
+                acc |= t[r : r + words, vb0 + c : vb1 + c]
+    out[va0:va1, vb0:vb1] = _unpack_rows_strided(acc)[va0:va1]
+    return out
+
+
+def _blocked_window(
+    occupied: np.ndarray,
+    unknown: np.ndarray | None,
     kernels: Sequence[CellSpans],
     a0: int,
     a1: int,
     b0: int,
     b1: int,
 ) -> np.ndarray:
-    """Blocked flags of leader cells rows ``a0:a1``, cols ``b0:b1`` (outside the map = occupied)."""
-    rows, cols = source.shape
+    """:func:`_blocked_bits` restricted to leader cells ``a0:a1, b0:b1``.
+
+    Runs on the window of source cells those leader cells can see: a leader cell of the
+    box whose kernel stays on the map sees only window cells, and one whose kernel leaves
+    the map also leaves the window, so both get the whole-map answer.
+    """
+    rows, cols = occupied.shape
+    dr_min = min(int(k.dr.min()) for k in kernels)
+    dr_max = max(int(k.dr.max()) for k in kernels)
+    lo_min = min(int(k.lo.min()) for k in kernels)
+    hi_max = max(int(k.hi.max()) for k in kernels)
+    r0, r1 = max(0, min(a0, a0 + dr_min)), min(rows, max(a1, a1 + dr_max))
+    c0, c1 = max(0, min(b0, b0 + lo_min)), min(cols, max(b1, b1 + hi_max))
+    unk = None if unknown is None else unknown[r0:r1, c0:c1]
+    sub = _blocked_bits(occupied[r0:r1, c0:c1], unk, kernels)
+    return sub[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0]
+
+
+def _blocked_box(
+    occupied: np.ndarray,
+    unknown: np.ndarray | None,
+    kernels: Sequence[CellSpans],
+    a0: int,
+    a1: int,
+    b0: int,
+    b1: int,
+) -> np.ndarray:
+    """Blocked flags of leader cells rows ``a0:a1``, cols ``b0:b1`` (outside the map = occupied).
+
+    The plain byte-wise form of the algorithm (one comparison per cell and kernel row
+    against a right-distance table); the tests check :func:`_blocked_bits` against it.
+    """
+    rows, cols = occupied.shape
     out = np.ones((a1 - a0, b1 - b0), dtype=bool)
     if a1 <= a0 or b1 <= b0:
         return out
@@ -227,7 +344,10 @@ def _blocked_box(
     s_r0, s_r1 = va0 + dr_min, va1 + dr_max
     s_c0, s_c1 = vb0 + lo_min, vb1 + hi_max
     w_max = max(int((k.hi - k.lo).max()) for k in kernels)
-    dist = _right_distance(source[s_r0:s_r1, s_c0:s_c1], w_max + 1)
+    src = occupied[s_r0:s_r1, s_c0:s_c1]
+    if unknown is not None:
+        src = src | unknown[s_r0:s_r1, s_c0:s_c1]
+    dist = _right_distance(src, w_max + 1)
     acc = np.zeros((va1 - va0, vb1 - vb0), dtype=bool)
     tmp = np.empty_like(acc)
     n_r, n_c = acc.shape
@@ -239,10 +359,6 @@ def _blocked_box(
             np.logical_or(acc, tmp, out=acc)
     out[va0 - a0 : va1 - a0, vb0 - b0 : vb1 - b0] = acc
     return out
-
-
-def _source(grid: OccupancyGrid, unknown_as_occupied: bool) -> np.ndarray:
-    return grid.occupied | grid.unknown if unknown_as_occupied else grid.occupied
 
 
 def _check_regions(regions: Sequence[Region]) -> tuple[Region, ...]:
@@ -347,7 +463,6 @@ class LeaderObstacleMap:
         rows, cols = g.shape
         if r.size and (r.min() < 0 or r.max() >= rows or c.min() < 0 or c.max() >= cols):
             raise MapError(f"flo update: changed cells must lie in the {rows} x {cols} grid")
-        new_src = _source(new_grid, self.unknown_as_occupied)
         if r.size == 0:
             return LeaderObstacleMap(
                 new_grid, self.regions, self.blocked, self.unknown_as_occupied, self.kernels
@@ -361,12 +476,11 @@ class LeaderObstacleMap:
         # (r, c) iff a is in r - [dr_min, dr_max] and b in c - [lo_min, hi_max].
         a0, a1 = max(0, int(r.min()) - dr_max), min(rows, int(r.max()) - dr_min + 1)
         b0, b1 = max(0, int(c.min()) - hi_max), min(cols, int(c.max()) - lo_min + 1)
-        blocked = np.array(self.blocked)
+        blocked = self.blocked.copy()
         if a1 > a0 and b1 > b0:
-            blocked[a0:a1, b0:b1] = _blocked_box(new_src, ks, a0, a1, b0, b1)
-        return LeaderObstacleMap(
-            new_grid, self.regions, blocked, self.unknown_as_occupied, self.kernels
-        )
+            unknown = new_grid.unknown if self.unknown_as_occupied else None
+            blocked[a0:a1, b0:b1] = _blocked_window(new_grid.occupied, unknown, ks, a0, a1, b0, b1)
+        return _trusted(new_grid, self.regions, blocked, self.unknown_as_occupied, self.kernels)
 
 
 def leader_obstacles(
@@ -399,5 +513,27 @@ def leader_obstacles(
     regs = _check_regions(regions)
     kernels = tuple(r.cell_spans(grid.resolution_m) for r in regs)
     rows, cols = grid.shape
-    blocked = _blocked_box(_source(grid, unknown_as_occupied), kernels, 0, rows, 0, cols)
-    return LeaderObstacleMap(grid, regs, blocked, bool(unknown_as_occupied), kernels)
+    unknown = grid.unknown if unknown_as_occupied else None
+    blocked = _blocked_bits(grid.occupied, unknown, kernels)
+    return _trusted(grid, regs, blocked, bool(unknown_as_occupied), kernels)
+
+
+def _trusted(
+    grid: OccupancyGrid,
+    regions: tuple[Region, ...],
+    blocked: np.ndarray,
+    unknown_as_occupied: bool,
+    kernels: tuple[CellSpans, ...],
+) -> LeaderObstacleMap:
+    """Build a map from a freshly computed array this module owns: no validation copy."""
+    blocked.setflags(write=False)
+    out = object.__new__(LeaderObstacleMap)
+    for name, value in (
+        ("grid", grid),
+        ("regions", regions),
+        ("blocked", blocked),
+        ("unknown_as_occupied", unknown_as_occupied),
+        ("kernels", kernels),
+    ):
+        object.__setattr__(out, name, value)
+    return out

@@ -331,3 +331,36 @@ def test_outputs_are_frozen():
     flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.2)])
     with pytest.raises(ValueError):
         flo.blocked[0, 0] = False
+
+
+# --- the packed path against the byte-wise one on larger maps --------------------------
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_packed_path_equals_bytewise_on_multiword_maps(seed):
+    from formopt.flo import _blocked_bits, _blocked_box
+
+    rng = np.random.default_rng(400 + seed)
+    rows, cols = int(rng.integers(65, 300)), int(rng.integers(30, 200))
+    occ = rng.random((rows, cols)) < 0.01
+    unk = (rng.random((rows, cols)) < 0.01) & ~occ
+    h = 0.05
+    # Offsets up to 150 rows: several times the 64-row word stride, both signs.
+    discs = [Disc((0.0, 0.0), 0.07)] + [
+        Disc((float(rng.uniform(-4, 4)), float(rng.uniform(-7.5, 7.5))), float(rng.uniform(0, 0.6)))
+        for _ in range(3)
+    ]
+    ks = tuple(d.cell_spans(h) for d in discs)
+    packed = _blocked_bits(occ, unk, ks)
+    bytewise = _blocked_box(occ, unk, ks, 0, rows, 0, cols)
+    assert np.array_equal(packed, bytewise)
+    grid = OccupancyGrid(occ, h, (0.0, 0.0), unk)
+    flo = leader_obstacles(grid, discs)
+    occ2 = occ.copy()
+    r0, c0 = int(rng.integers(0, rows - 10)), int(rng.integers(0, cols - 10))
+    occ2[r0 : r0 + 10, c0 : c0 + 10] = ~occ2[r0 : r0 + 10, c0 : c0 + 10]
+    new = grid.with_cells(occ2)
+    rr, cc = np.mgrid[r0 : r0 + 10, c0 : c0 + 10]
+    assert np.array_equal(
+        flo.update(new, rr.ravel(), cc.ravel()).blocked, leader_obstacles(new, discs).blocked
+    )
