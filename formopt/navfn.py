@@ -168,11 +168,12 @@ def _monotone(vals: np.ndarray, comp: np.ndarray, goal_rc: tuple[int, int]) -> n
     """Make the goal cell the unique minimum and remove any non-descending cell.
 
     Fast marching accepts each cell from smaller neighbours, so it has no local minima
-    up to ties; cells inside the seed circle are re-ordered by a tiny margin so that
-    every reachable cell but the goal has a 4-neighbour strictly below it.
+    up to ties (cells equidistant from the goal point, e.g. around it); a tie is broken
+    by a tiny margin so that every reachable cell but the goal's has a 4-neighbour
+    strictly below it.
     """
     out = vals.copy()
-    out[goal_rc] = 0.0
+    out[goal_rc] = min(out[goal_rc], float(out[comp].min()))
     eps = 1e-9 * max(1.0, float(np.max(out[comp])))
     for _ in range(64):
         padded = np.pad(out, 1, constant_values=np.inf)
@@ -251,23 +252,34 @@ class NavigationFunction:
     def filled(self) -> np.ndarray:
         """Finite values for the interpolant (``docs/theory/navfn.md``).
 
-        A non-reachable cell next to reachable ones takes the mean of its reachable
-        8-neighbours (halving the slope across a thin wall compared with copying one
-        side); every other one the value of the nearest such cell plus the distance to it.
+        A non-reachable cell next to reachable ones takes the midpoint of
+        ``[max (v_n - d_n), min (v_n + d_n)]`` over its reachable 8-neighbours ``n`` at
+        distance ``d_n`` (the value keeping the slopes to them smallest; within 1 when
+        the interval is not empty); every other one the value of the nearest such cell
+        plus the distance to it.
         """
         from scipy import ndimage
 
-        fin = np.isfinite(self.values)
-        v = np.where(fin, self.values, 0.0)
-        ones = np.ones((3, 3))
-        total = ndimage.convolve(v, ones, mode="constant")
-        count = ndimage.convolve(fin.astype(float), ones, mode="constant")
-        ring = ~fin & (count > 0)
-        base = self.values.copy()
-        base[ring] = total[ring] / count[ring]
+        vals = self.values
+        rows, cols = vals.shape
+        h = self.resolution_m
+        pad = np.pad(vals, 1, constant_values=np.inf)
+        lo = np.full(vals.shape, -np.inf)
+        hi = np.full(vals.shape, np.inf)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr or dc:
+                    nb = pad[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+                    ok = np.isfinite(nb)
+                    d = h * math.hypot(dr, dc)
+                    lo = np.where(ok, np.maximum(lo, nb - d), lo)
+                    hi = np.where(ok, np.minimum(hi, nb + d), hi)
+        ring = ~np.isfinite(vals) & np.isfinite(hi)
+        base = vals.copy()
+        base[ring] = 0.5 * (lo[ring] + hi[ring])
         known = np.isfinite(base)
         dist, (ri, ci) = ndimage.distance_transform_edt(~known, return_indices=True)
-        out = base[ri, ci] + dist * self.resolution_m
+        out = base[ri, ci] + dist * h
         out.setflags(write=False)
         return out
 
