@@ -40,7 +40,12 @@ class PlanStep:
         The continuous planner applied the discrete best (solver failure, check
         failure, or a worse value); always False for the other kinds.
     candidates, admissible : int
-        Sampled candidates and how many passed every check.
+        Candidates considered and how many were found admissible (the discrete search
+        checks paths in order of value and stops at the first admissible one, so this
+        is at least 1, not the full count; ``evaluate(best_only=False)`` gives that).
+    fallback_reason : str
+        ``""``, ``"solver"`` (NLP failed), ``"check"`` (exact check rejected the NLP's
+        solution) or ``"worse"`` (its value exceeded the discrete best).
     """
 
     accel: np.ndarray
@@ -54,6 +59,7 @@ class PlanStep:
     fallback: bool
     candidates: int
     admissible: int
+    fallback_reason: str = ""
 
     def accel_at(self, t_s: float) -> np.ndarray:
         """Acceleration ``t_s`` seconds into the control period."""

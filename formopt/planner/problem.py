@@ -68,6 +68,8 @@ class CellNavigation:
         ``∇NF`` over a cell lies in ``[grad_lo, grad_hi]`` (component-wise).
     valid : bool (rows, cols)
         Cells where the leader may be: free and with a finite NF.
+    vertex_values : float (rows + 1, cols + 1)
+        Mean corner value at each grid vertex, filled where no valid cell meets it.
     """
 
     corners: np.ndarray
@@ -76,6 +78,7 @@ class CellNavigation:
     valid: np.ndarray
     resolution_m: float
     origin_xy: tuple[float, float]
+    vertex_values: np.ndarray
 
     @classmethod
     def build(cls, nf: Any, flo: Any | None = None) -> CellNavigation:
@@ -107,9 +110,24 @@ class CellNavigation:
         hi = np.stack([np.maximum(dx_bot, dx_top), np.maximum(dy_left, dy_right)])
         lo = np.where(valid, lo, np.nan)
         hi = np.where(valid, hi, np.nan)
-        for arr in (corners, lo, hi, valid):
+        # Vertex values filled beyond the valid cells (nearest vertex + distance): the
+        # smooth NLP objective; exact everywhere but at diagonal pinches.
+        known = np.isfinite(mean)
+        if known.any():
+            dist, (ri, ci) = ndimage.distance_transform_edt(~known, return_indices=True)
+            vertex = mean[ri, ci] + dist * h
+        else:
+            vertex = np.zeros_like(mean)
+        for arr in (corners, lo, hi, valid, vertex):
             arr.setflags(write=False)
-        return cls(corners, lo, hi, valid, h, tuple(float(v) for v in nf.origin_xy))
+        return cls(corners, lo, hi, valid, h, tuple(float(v) for v in nf.origin_xy), vertex)
+
+    def vertex_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """x and y of the grid vertices, m (knots of :attr:`vertex_values`)."""
+        rows, cols = self.valid.shape
+        h = self.resolution_m
+        return (self.origin_xy[0] + h * np.arange(cols + 1),
+                self.origin_xy[1] + h * np.arange(rows + 1))
 
     def max_gradient_norm(self) -> float:
         """Exact ``max‖∇NF‖`` over the valid cells (a convex norm peaks at a corner)."""

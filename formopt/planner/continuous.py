@@ -1,0 +1,236 @@
+"""Continuous convergent dynamic window: the same problem as a CasADi NLP.
+
+The NLP (built once) has the acceleration ``u`` in the disc ``‖u‖ ≤ a_max`` as its
+variable and the state ``(r0, v0)`` plus the step's gradient hull as parameters:
+
+* objective ``(kp/2)·NF(r_stop)`` with NF a B-spline through the vertex values of the
+  planner's cell-wise bilinear NF (:class:`~formopt.planner.problem.CellNavigation`);
+* ``‖v1‖ ≤ v_max`` after the period;
+* ``V̇ ≤ 0`` at both ends of the arc against every vertex of the convex hull of the
+  NF gradients near ``r0`` (the same bound the exact check uses);
+* clearance: a B-spline of the Euclidean distance from free-cell centres to blocked
+  ones must exceed ``0.75·h`` at samples of the arc and of the braking segment.
+
+Each step solves from the discrete best (warm start), then re-checks the solution with
+the exact check of :class:`~formopt.planner.problem.Problem`; the discrete best is
+applied instead whenever the solver fails, the check fails, or the value is worse.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
+
+from formopt.exceptions import SolverError
+from formopt.planner.config import PlannerConfig
+from formopt.planner.discrete import DiscretePlanner, PlanStep
+
+__all__ = ["ContinuousPlanner", "solver_options"]
+
+_HULL_POINTS = 12  # fixed parameter slots for the gradient hull's vertices
+_ARC_SAMPLES = 2
+_BRAKE_SAMPLES = 8
+_CLEARANCE_CELLS = 0.75  # > 0.5: a centre-distance above h/2 keeps off blocked cells
+_SMOOTH_SPEED = 1e-6
+_VDOT_MARGIN = 1e-5  # m/s; makes ‖v1‖ differentiable at rest
+
+
+def solver_options(config: PlannerConfig) -> dict[str, Any]:
+    """The ``nlpsol`` options for ``config`` (defaults, then ``config.solver_options``)."""
+    if config.solver == "ipopt":
+        opts: dict[str, Any] = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": config.max_iter,
+            "ipopt.tol": 1e-6,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.warm_start_init_point": "yes",
+        }
+    else:
+        opts = {
+            "qpsol": "osqp",
+            "qpsol_options": {"osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6},
+                              "error_on_fail": False},
+            "max_iter": config.max_iter,
+            "convexify_strategy": "regularize",
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "error_on_fail": False,
+        }
+    opts.update(dict(config.solver_options))
+    return opts
+
+
+def _spline(name: str, x: np.ndarray, y: np.ndarray, values: np.ndarray) -> ca.Function:
+    return ca.interpolant(name, "bspline", [x, y], np.asarray(values, float).ravel(order="F"))
+
+
+class ContinuousPlanner(DiscretePlanner):
+    """Solve the CDWA step as an NLP warm-started from the discrete best.
+
+    Attributes
+    ----------
+    last_stats : dict
+        CasADi solver statistics of the latest solve (``iter_count``, ``success``...).
+    fallbacks : int
+        Steps where the discrete best was applied instead of the NLP's solution.
+    """
+
+    kind = "continuous"
+
+    def __init__(self, config: PlannerConfig, flo: Any, nf: Any, **kwargs: Any) -> None:
+        super().__init__(config, flo, nf, **kwargs)
+        self.options = solver_options(config)
+        self.solver = self._build(nf)
+        self.last_stats: dict[str, Any] = {}
+        self.fallbacks = 0
+
+    def _build(self, nf: Any) -> ca.Function:
+        cfg = self.config
+        prob = self.problem
+        a, dt, half_kp = cfg.accel_max, cfg.control_period_s, 0.5 * cfg.kp
+        xk, yk, _ = nf.interpolant_data()
+        vx, vy = prob.cells.vertex_knots()
+        # The objective is a B-spline of the planner's own NF (vertex values of the
+        # cell-wise bilinear function the exact check scores), not of nf's cell values,
+        # so that the NLP optimises (a smooth version of) the value it is judged by.
+        nf_fun = _spline("nf", vx, vy, prob.cells.vertex_values.T)
+        h = prob.resolution_m
+        clear = ndimage.distance_transform_edt(np.pad(prob.cells.valid, 1))[1:-1, 1:-1] * h
+        clear_fun = _spline("clear", np.asarray(xk), np.asarray(yk), clear.T)
+
+        u = ca.MX.sym("u", 2)
+        p = ca.MX.sym("p", 4 + 2 * _HULL_POINTS)
+        r0, v0 = p[0:2], p[2:4]
+        hull = ca.reshape(p[4:], 2, _HULL_POINTS)
+        v1 = v0 + u * dt
+        r1 = r0 + v0 * dt + 0.5 * u * dt**2
+        speed = ca.sqrt(ca.dot(v1, v1) + _SMOOTH_SPEED**2)
+        stop_vec = v1 * speed / (2 * a)
+        stop = r1 + stop_vec
+        g = [ca.dot(u, u), ca.dot(v1, v1)]
+        lbg, ubg = [-np.inf, -np.inf], [a * a, cfg.speed_max**2]
+        for k in range(_HULL_POINTS):
+            gk = hull[:, k]
+            g += [
+                ca.dot(v0, u) + half_kp * ca.dot(gk, v0),
+                ca.dot(v1, u) + half_kp * ca.dot(gk, v1),
+            ]
+            lbg += [-np.inf, -np.inf]
+            ubg += [0.0, 0.0]
+        margin = _CLEARANCE_CELLS * h
+        for j in range(1, _ARC_SAMPLES + 1):
+            t = dt * j / _ARC_SAMPLES
+            g.append(clear_fun(r0 + v0 * t + 0.5 * u * t**2))
+            lbg.append(margin)
+            ubg.append(np.inf)
+        for j in range(1, _BRAKE_SAMPLES + 1):
+            g.append(clear_fun(r1 + stop_vec * (j / _BRAKE_SAMPLES)))
+            lbg.append(margin)
+            ubg.append(np.inf)
+        nlp = {"x": u, "p": p, "f": half_kp * nf_fun(stop), "g": ca.vertcat(*g)}
+        self._lbg = np.array(lbg)
+        self._ubg = np.array(ubg)
+        try:
+            return ca.nlpsol("cdwa", cfg.solver, nlp, self.options)
+        except RuntimeError as exc:
+            raise SolverError(f"planner: cannot build the {cfg.solver} NLP ({exc})") from None
+
+    def with_maps(self, flo: Any, nf: Any) -> ContinuousPlanner:
+        """The same planner on changed maps (the NLP is rebuilt), keeping the previous plan."""
+        out = type(self)(self.config, flo, nf, previous=self.previous)
+        out.fallbacks = self.fallbacks
+        return out
+
+    def hull_parameters(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Vertices of the hull of NF gradients reachable this period, (2, _HULL_POINTS).
+
+        When the hull has more vertices than slots its bounding box's corners are used
+        (an outer approximation, so the NLP's constraint stays conservative).
+        """
+        cfg = self.config
+        reach = float(np.hypot(*velocity) * cfg.control_period_s
+                      + 0.5 * cfg.accel_max * cfg.control_period_s**2)
+        lo, hi = self.problem._gradient_boxes(position, reach + 1e-9 * self.problem.resolution_m)
+        if len(lo) == 0:
+            return np.zeros((2, _HULL_POINTS))
+        pts = np.concatenate([lo, hi, np.stack([lo[:, 0], hi[:, 1]], -1),
+                              np.stack([hi[:, 0], lo[:, 1]], -1)])
+        pts = np.unique(pts, axis=0)
+        if len(pts) > _HULL_POINTS:
+            try:
+                pts = pts[ConvexHull(pts).vertices]
+            except QhullError:  # collinear points: the box is exact enough
+                pts = pts[:0]
+            if not 0 < len(pts) <= _HULL_POINTS:
+                mn, mx = lo.min(0), hi.max(0)
+                pts = np.array([mn, mx, [mn[0], mx[1]], [mx[0], mn[1]]])
+        pad = np.repeat(pts[-1:], _HULL_POINTS - len(pts), axis=0)
+        return np.concatenate([pts, pad]).T
+
+    def step(self, position: Any, velocity: Any) -> PlanStep:
+        """Discrete best, then the NLP from it; apply the NLP's solution only if checked."""
+        start = time.perf_counter()
+        position = np.asarray(position, dtype=float).reshape(2)
+        velocity = np.asarray(velocity, dtype=float).reshape(2)
+        ev = self.evaluate(position, velocity)
+        best = self._best(ev, position)
+        discrete_value = float(np.where(ev.admissible, ev.value, np.inf).min())
+        params = np.concatenate([position, velocity, self.hull_parameters(position, velocity)
+                                 .ravel(order="F")])
+        reason = ""
+        continuous_value = float("nan")
+        plan = None
+        try:
+            ubg = self._ubg.copy()
+            # Solvers meet inequalities only to a tolerance; aim slightly inside so the
+            # exact re-check (tolerance ~1e-9) accepts. At rest the v0 rows are 0 ≤ 0.
+            scale = _VDOT_MARGIN * self.config.accel_max
+            ubg[2:2 + 2 * _HULL_POINTS:2] = -10 * scale * float(np.hypot(*velocity))
+            ubg[3:3 + 2 * _HULL_POINTS:2] = -scale * self.config.speed_max
+            sol = self.solver(x0=ev.accel[best], p=params, lbx=-self.config.accel_max,
+                              ubx=self.config.accel_max, lbg=self._lbg, ubg=ubg)
+            self.last_stats = dict(self.solver.stats())
+            u = np.asarray(sol["x"], dtype=float).reshape(2)
+            ok = bool(self.last_stats.get("success", False)) and np.isfinite(u).all()
+        except RuntimeError:
+            self.last_stats = {"success": False}
+            ok = False
+        if not ok:
+            reason = "solver"
+        else:
+            norm = float(np.hypot(*u))
+            if norm > self.config.accel_max:  # solver tolerance; the disc is a hard bound
+                u = u * (self.config.accel_max / norm)
+            cev = self.problem.evaluate(position, velocity, u[None, :])
+            if not cev.admissible[0]:
+                reason = "check"
+            else:
+                continuous_value = float(cev.value[0])
+                if continuous_value > discrete_value:
+                    reason = "worse"
+                else:
+                    plan = dataclasses.replace(
+                        self._plan(cev, 0, 0.0, continuous_value=continuous_value,
+                                   discrete_value=discrete_value),
+                        candidates=int(ev.accel.shape[0]) + 1,
+                        admissible=int(ev.admissible.sum()) + 1,
+                    )
+        if plan is None:
+            self.fallbacks += 1
+            plan = self._plan(ev, best, 0.0, continuous_value=continuous_value,
+                              fallback=True, discrete_value=discrete_value)
+        plan = dataclasses.replace(
+            plan, solve_s=time.perf_counter() - start, fallback_reason=reason
+        )
+        self.previous = plan
+        return plan
