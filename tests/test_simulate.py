@@ -1,0 +1,248 @@
+"""Closed-loop tests (formopt.simulate, formopt.monitors) with independent geometry."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formopt.exceptions import InfeasibleError
+from formopt.grid import OccupancyGrid, load_map
+from formopt.monitors import ObstacleDistance
+from formopt.scenario import scenario_from_mapping
+from formopt.sensing import true_obstacles
+from formopt.simulate import check_feasible, required_sensor_range, simulate
+
+DATA = Path(__file__).resolve().parent / "data"
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+DESIGN_KEYS = {"reached_goal", "collisions", "min_clearance_m", "time_to_goal_s",
+               "ur_violations", "planner", "solve_ms"}
+
+
+# --- independent geometry ------------------------------------------------------------
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p (m, 2) to segments a-b (k, 2) -> (m, k)."""
+    ab = b - a
+    ap = p[:, None, :] - a[None]
+    s = np.clip((ap * ab[None]).sum(-1) / (ab * ab).sum(-1)[None], 0.0, 1.0)
+    closest = a[None] + s[..., None] * ab[None]
+    return np.linalg.norm(p[:, None, :] - closest, axis=-1)
+
+
+def brute_clearance(grid: OccupancyGrid, obstacles: np.ndarray, pts: np.ndarray,
+                    cutoff: float = np.inf) -> np.ndarray:
+    """``min(cutoff, distance)`` to the nearest obstacle square, as the min over its four
+    edges (0 inside), and to the map's outside; written without the monitor's clamp
+    formula. Squares farther than ``cutoff`` from a chunk's bounding box are skipped."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    h = grid.resolution_m
+    x0, y0 = grid.origin_xy
+    rows, cols = np.nonzero(obstacles)
+    lo_all = np.stack([x0 + cols * h, y0 + rows * h], axis=1).astype(float)
+    out = np.full(len(pts), np.inf)
+    for start in range(0, len(pts), 256):
+        p = pts[start : start + 256]
+        pmin, pmax = p.min(axis=0) - cutoff, p.max(axis=0) + cutoff
+        keep = np.all((lo_all + h >= pmin) & (lo_all <= pmax), axis=1)
+        lo = lo_all[keep]
+        if not len(lo):
+            continue
+        corners = [lo, lo + [h, 0.0], lo + [h, h], lo + [0.0, h]]
+        d = np.min([_segment_distance(p, corners[k], corners[(k + 1) % 4])
+                    for k in range(4)], axis=0)
+        inside = ((p[:, None, 0] >= lo[None, :, 0]) & (p[:, None, 0] <= lo[None, :, 0] + h)
+                  & (p[:, None, 1] >= lo[None, :, 1]) & (p[:, None, 1] <= lo[None, :, 1] + h))
+        out[start : start + 256] = np.where(inside, 0.0, d).min(axis=1)
+    X0, X1, Y0, Y1 = grid.extent
+    inside_map = (pts[:, 0] >= X0) & (pts[:, 0] <= X1) & (pts[:, 1] >= Y0) & (pts[:, 1] <= Y1)
+    border = np.min([pts[:, 0] - X0, X1 - pts[:, 0], pts[:, 1] - Y0, Y1 - pts[:, 1]], axis=0)
+    return np.minimum(np.where(inside_map, np.minimum(out, border), 0.0), cutoff)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.floats(0.0, 0.3),
+       h=st.sampled_from([0.05, 0.1, 0.25]))
+def test_clearance_monitor_matches_brute_force(seed, density, h):
+    rng = np.random.default_rng(seed)
+    occ = rng.random((12, 15)) < density
+    grid = OccupancyGrid(occ, h, (-0.3, 0.7))
+    x0, x1, y0, y1 = grid.extent
+    pts = np.column_stack([rng.uniform(x0 - 0.2, x1 + 0.2, 80),
+                           rng.uniform(y0 - 0.2, y1 + 0.2, 80)])
+    got = ObstacleDistance(grid, occ).clearance(pts)
+    np.testing.assert_allclose(got, brute_clearance(grid, occ, pts), atol=1e-12)
+
+
+# --- shared scenarios ----------------------------------------------------------------
+def _tb3_crop() -> OccupancyGrid:
+    """The TurtleBot3 world (shared ROS map), cropped to its hexagonal arena."""
+    g = load_map(DATA / "ros" / "turtlebot3_world" / "map.yaml")
+    r0, r1, c0, c1 = 140, 260, 135, 260
+    h = g.resolution_m
+    return OccupancyGrid(g.occupied[r0:r1, c0:c1], h,
+                         (g.origin_xy[0] + c0 * h, g.origin_xy[1] + r0 * h),
+                         g.unknown[r0:r1, c0:c1])
+
+
+_TB3 = None
+
+
+def tb3() -> OccupancyGrid:
+    global _TB3
+    if _TB3 is None:
+        _TB3 = _tb3_crop()
+    return _TB3
+
+
+def pair_scenario(mode="broadcast", model="worst", **over):
+    grid = over.pop("grid", None) or tb3()
+    data = {
+        "start": [-1.5, -0.55], "goal": [1.6, 0.55], "duration_s": 25.0, "dt_s": 0.01,
+        "formation": {"mode": mode, "leader_accel_max": 0.5, "robots": [
+            {"name": "a", "body_radius": 0.1},
+            {"name": "b", "parent": "a", "offset": [-0.4, 0.0], "kp": 3.0, "kd": 3.0,
+             "disturbance": 0.05, "body_radius": 0.1}]},
+        "planner": {"kind": "discrete", "control_period_s": 0.1, "speed_max": 0.5, "kp": 0.5},
+        "disturbance": {"model": model, "seed": 1},
+    }
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(data.get(k), dict):
+            data[k] = {**data[k], **v}
+        else:
+            data[k] = v
+    return scenario_from_mapping(data, Path("."), grid=grid)
+
+
+def check_monitors_independently(result, accel_tol=1e-9):
+    """Zero collisions and UR violations, recomputed without the simulator's monitors."""
+    sc = result.scenario
+    grid = sc.grid
+    truth = true_obstacles(grid)
+    n = result.positions.shape[1]
+    bodies = result.body_positions.reshape(-1, 2)
+    cut = 0.5  # m; beyond any body radius here, so collisions are decided exactly
+    clear = brute_clearance(grid, truth, bodies, cutoff=cut).reshape(-1, n)
+    np.testing.assert_allclose(clear, np.minimum(result.clearance, cut), atol=1e-9)
+    assert np.all(clear >= result.body_radius[None, :]), "a body overlaps a true obstacle"
+    D = sc.formation.offsets_from_leader()
+    ld = sc.formation.leader_index
+    dev = np.linalg.norm(result.positions - result.positions[:, ld : ld + 1] - D, axis=-1)
+    # 1e-6 m: UR_TOLERANCE_M (rounding / RK4), far below any cell.
+    assert np.all(dev <= np.asarray(result.certificate.radius)[None] + 1e-6)
+    # Finite-difference accelerations stay within the certified acceleration bounds.
+    acc = np.diff(result.velocities, axis=0) / sc.dt_s
+    bound = np.asarray(result.certificate.accel_bound)
+    assert np.all(np.linalg.norm(acc, axis=-1) <= bound[None] * (1 + 1e-6) + accel_tol)
+    s = result.summary()
+    assert s["collisions"] == 0 and s["ur_violations"] == 0 and s["actuator_violations"] == 0
+    assert DESIGN_KEYS <= set(s)
+
+
+@pytest.mark.parametrize("mode", ["follow", "broadcast"])
+@pytest.mark.parametrize("model", ["none", "random", "worst"])
+def test_certified_runs_are_safe_on_a_shared_map(mode, model):
+    r = simulate(pair_scenario(mode, model))
+    check_monitors_independently(r)
+    assert r.reached_goal and r.time_to_goal_s is not None
+    # V never increases between control steps (braking continuation, Thm 3.1 argument)
+    assert np.all(np.diff(r.leader_plan_values) <= 1e-9)
+    leader_free = r.flo.is_free(r.positions[:, r.leader_index])
+    assert leader_free.all(), "the leader entered the FLO"
+
+
+def test_worst_case_disturbance_approaches_the_certified_radius():
+    """The bang-bang adversary is not a straw man: it reaches most of the exact radius."""
+    r = simulate(pair_scenario("broadcast", "worst"))
+    follower = r.deviation[:, 1].max() / r.radius[1]
+    assert 0.9 < follower <= 1.0 + 1e-6
+    rnd = simulate(pair_scenario("broadcast", "random"))
+    assert rnd.deviation[:, 1].max() < r.deviation[:, 1].max()
+
+
+def test_unicycle_bodies_stay_clear_with_the_offset_margin():
+    sc = pair_scenario("broadcast", "worst",
+                       robot={"model": "unicycle", "offset_m": 0.05, "mass": 1.0,
+                              "inertia": 0.05})
+    r = simulate(sc)
+    check_monitors_independently(r, accel_tol=1e-4)
+    np.testing.assert_allclose(r.planning_body_radius, r.body_radius + 0.05)
+    gap = np.linalg.norm(r.positions - r.body_positions, axis=-1)
+    np.testing.assert_allclose(gap, 0.05, rtol=1e-9)
+    assert r.reached_goal and r.headings is not None
+
+
+def test_saturated_unicycle_is_reported():
+    sc = pair_scenario("broadcast", "none",
+                       robot={"model": "unicycle", "offset_m": 0.05, "force_max": 0.01})
+    r = simulate(dataclasses.replace(sc, duration_s=2.0))
+    assert r.summary()["actuator_violations"] > 0
+
+
+def test_sensing_run_reveals_cells_and_keeps_maps_consistent():
+    from formopt.flo import leader_obstacles
+    from formopt.navfn import navigation_function
+
+    sc = pair_scenario("broadcast", "random", sensor={"range_m": 2.0})
+    r = simulate(sc)
+    check_monitors_independently(r)
+    assert r.reached_goal and r.scans > 1
+    known = r.known
+    assert 0.05 < known.mean() < 1.0
+    # Incremental FLO/NF updates equal a recomputation on the final known map.
+    kg = sc.grid.with_cells(occupied=true_obstacles(sc.grid) & known, unknown=~known)
+    regions = r.flo.regions
+    safe = leader_obstacles(kg, regions, unknown_as_occupied=True)
+    opt = leader_obstacles(kg, regions, unknown_as_occupied=False)
+    np.testing.assert_array_equal(r.flo.blocked, safe.blocked)
+    nf = navigation_function(kg, sc.goal, free=opt.free)
+    np.testing.assert_allclose(r.nf.values, nf.values, rtol=1e-12)
+
+
+# --- infeasible scenarios --------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("over", "match"),
+    [
+        ({"start": [0.0, 0.0]}, "start .* lies in the formation-leader obstacle map"),
+        ({"start": [-1.1, 0.0]}, "start .* lies in the formation-leader obstacle map"),
+        ({"goal": [1.1, 1.1]}, "goal .* lies in the formation-leader obstacle map"),
+        ({"sensor": {"range_m": 0.5}}, "range_m: the braking argument needs a range"),
+        ({"planner": {"kp": 5.0}}, "accel_max"),
+    ],
+)
+def test_infeasible_scenarios_are_rejected_before_simulating(over, match):
+    with pytest.raises(InfeasibleError, match=match) as info:
+        check_feasible(pair_scenario(**over))
+    assert "\n" not in str(info.value)
+
+
+def test_disconnected_goal_is_rejected():
+    occ = np.zeros((40, 60), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 30:33] = True      # a wall across the room
+    room = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    sc = pair_scenario(grid=room, start=[1.5, 2.0], goal=[5.0, 2.0])
+    with pytest.raises(InfeasibleError, match="not connected"):
+        check_feasible(sc)
+
+
+def test_sensor_range_formula():
+    sc = pair_scenario(sensor={"range_m": 5.0})
+    # v²/(2a) + vT + extent + 2h with v = 0.5, a = 0.5, T = 0.1, h = 0.05
+    extent = 1.23
+    assert required_sensor_range(sc, extent) == pytest.approx(0.25 + 0.05 + extent + 0.1)
+
+
+def test_u_trap_discrete_reaches_the_goal_classic_does_not():
+    from formopt.scenario import load_scenario
+
+    sc = load_scenario(EXAMPLES / "u_trap.toml")
+    sc = dataclasses.replace(sc, duration_s=30.0)
+    d = simulate(sc, planner_kind="discrete")
+    c = simulate(sc, planner_kind="classic")
+    assert d.reached_goal and not c.reached_goal
+    for r in (d, c):
+        assert r.summary()["collisions"] == 0
