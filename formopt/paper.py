@@ -192,7 +192,9 @@ def free_intervals(free: np.ndarray, grid: OccupancyGrid,
     edges = np.diff(np.concatenate(([0], column.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     y0, h = grid.origin_xy[1], grid.resolution_m
-    return tuple((y0 + a * h, y0 + b * h) for a, b in zip(starts, stops, strict=True))
+    # Rounded to 1e-9 m: cell edges, without the float noise of y0 + k·h.
+    return tuple((round(float(y0 + a * h), 9), round(float(y0 + b * h), 9))
+                 for a, b in zip(starts, stops, strict=True))
 
 
 def ridge_y(nf_values: np.ndarray, grid: OccupancyGrid, x: float,
