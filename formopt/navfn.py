@@ -35,6 +35,8 @@ METRICS = ("octile", "euclidean")
 _SCALE = 1 << 36
 _DIAG = round(math.sqrt(2.0) * _SCALE)
 _INF = np.iinfo(np.int64).max
+# _MOVE_OK[bits] = which of the 8 moves a cell's allow bits permit
+_MOVE_OK = ((np.arange(256)[:, None] >> np.arange(8)) & 1).astype(bool)
 
 
 def _offsets(width: int) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
@@ -70,20 +72,18 @@ def _bucket_dijkstra(dist: np.ndarray, allow: np.ndarray, front: np.ndarray, wid
     whole bucket is settled and relaxed at once, with numpy over its 8 moves.
     """
     off, wts, _ = _offsets(width)
-    shifts = np.arange(8, dtype=np.uint8)
     front = np.unique(front)
     fval = dist[front]
     stamp = np.empty(dist.shape, dtype=np.int64)
+    count = np.arange(dist.size)
     while front.size:
-        low = fval.min()
-        sel = fval < low + _SCALE
+        sel = fval < fval.min() + _SCALE
         nodes, vals = front[sel], fval[sel]
-        front, fval = front[~sel], fval[~sel]
-        ok = (allow[nodes][:, None] >> shifts) & np.uint8(1)
-        nb = nodes[:, None] + off
-        cand = vals[:, None] + wts
-        ok = ok.astype(bool)
-        nb, cand = nb[ok], cand[ok]
+        rest = ~sel
+        front, fval = front[rest], fval[rest]
+        ok = _MOVE_OK[allow[nodes]]
+        nb = (nodes[:, None] + off)[ok]
+        cand = (vals[:, None] + wts)[ok]
         better = cand < dist[nb]
         nb, cand = nb[better], cand[better]
         if nb.size == 0:
@@ -92,13 +92,16 @@ def _bucket_dijkstra(dist: np.ndarray, allow: np.ndarray, front: np.ndarray, wid
         won = dist[nb] == cand
         nb, cand = nb[won], cand[won]
         # one entry per node (ties reach a node twice with the same value)
-        stamp[nb] = np.arange(nb.size)
-        first = stamp[nb] == np.arange(nb.size)
+        n = count[: nb.size]
+        stamp[nb] = n
+        first = stamp[nb] == n
         nb, cand = nb[first], cand[first]
-        # entries superseded by a smaller value are dropped
-        live = dist[front] == fval
-        front = np.concatenate((front[live], nb))
-        fval = np.concatenate((fval[live], cand))
+        if front.size:  # entries superseded by a smaller value are dropped
+            live = dist[front] == fval
+            front = np.concatenate((front[live], nb))
+            fval = np.concatenate((fval[live], cand))
+        else:
+            front, fval = nb, cand
 
 
 def _padded(free: np.ndarray) -> np.ndarray:
@@ -123,9 +126,8 @@ def _octile_state(free: np.ndarray, goal_rc: tuple[int, int]) -> tuple[np.ndarra
 
 def _to_metres(dist: np.ndarray, shape: tuple[int, int], h: float) -> np.ndarray:
     d = dist.reshape(shape[0] + 2, shape[1] + 2)[1:-1, 1:-1]
-    out = np.full(shape, np.inf)
-    fin = d != _INF
-    out[fin] = d[fin] / _SCALE * h
+    out = d * (h / _SCALE)
+    np.putmask(out, d == _INF, np.inf)
     return out
 
 
