@@ -426,3 +426,50 @@ def test_cli_bad_map_exits_2(tmp_path, capsys):
     p.write_text("image: x.pgm\n")
     assert main(["navfn", str(p), "--goal", "0", "0"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+# --- over a formation's FLO ------------------------------------------------------------
+def _paper_flo(grid):
+    from formopt.flo import Disc, leader_obstacles
+
+    regions = (Disc((0.0, 0.0), 0.2), Disc((-1.5, 0.75), 0.35), Disc((-1.5, -0.75), 0.35))
+    return leader_obstacles(grid, regions)
+
+
+@pytest.mark.parametrize("name", ["turtlebot3_world/map.yaml", "nav2_depot/depot.yaml"])
+@pytest.mark.parametrize("metric", ["octile", "euclidean"])
+def test_no_local_minima_over_a_flo(name, metric):
+    grid = load_map(DATA / "ros" / name)
+    flo = _paper_flo(grid)
+    cells = np.argwhere(flo.free & ~grid.unknown)
+    goal = grid.cell_center(*cells[len(cells) // 2])
+    nf = navigation_function(grid, goal, free=flo.free, metric=metric)
+    assert _local_minima(nf, eight=metric == "octile") == 0
+    assert not np.isfinite(nf.values[flo.blocked]).any()  # never inside the FLO
+
+
+def test_cli_with_formation_and_goal_in_flo(tmp_path, capsys):
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    formation = examples / "paper_triangle.toml"
+    m = str(examples / "maps" / "paper.yaml")
+    if not formation.exists() or not Path(m).exists():
+        pytest.skip("paper example not in this checkout")
+    out = tmp_path / "nf.npz"
+    argv = ["navfn", m, "--goal", "13", "5", "--formation", str(formation)]
+    assert main([*argv, "--json", "--out", str(out)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    with np.load(out) as z:
+        nf_flo = z["nf"]
+    plain = navigation_function(load_map(m), (13, 5)).values
+    # the FLO removes cells, so fewer reach the goal and none gets shorter
+    assert 0 < data["reachable_cells"] < int(np.isfinite(plain).sum())
+    fin = np.isfinite(nf_flo)
+    assert (nf_flo[fin] >= plain[fin] - 1e-12).all()
+    # a free map cell next to a wall lies in the FLO: exit 2, one line naming the FLO
+    grid = load_map(m)
+    r, c = np.argwhere(grid.occupied & ~np.roll(grid.occupied, -1, axis=1))[5]
+    assert not grid.occupied[r, c + 1]
+    x, y = grid.cell_center(r, c + 1)
+    assert main(["navfn", m, "--goal", str(x), str(y), "--formation", str(formation)]) == 2
+    err = capsys.readouterr().err
+    assert "FLO" in err and err.count("\n") == 1
