@@ -246,3 +246,15 @@ def test_u_trap_discrete_reaches_the_goal_classic_does_not():
     assert d.reached_goal and not c.reached_goal
     for r in (d, c):
         assert r.summary()["collisions"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["u_trap", "narrow_passage", "turtlebot3_world",
+                                  "sensing_clutter", "unicycle"])
+def test_examples_run_certified(name):
+    from formopt.scenario import load_scenario
+
+    r = simulate(load_scenario(EXAMPLES / f"{name}.toml"))
+    s = r.summary()
+    assert s["reached_goal"], name
+    assert s["collisions"] == 0 and s["ur_violations"] == 0 and s["actuator_violations"] == 0
