@@ -262,17 +262,32 @@ class Problem:
         return self.boxes_free(xy - self._box_eps, xy + self._box_eps)
 
     def _gradient_boxes(self, r0: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient rectangles of the valid cells within ``reach`` of ``r0``: (C, 2) each."""
+        """Bounds of ``∇NF`` over the box ``r0 ± reach``, one rectangle per valid cell.
+
+        On a cell ``∂NF/∂x`` is affine in y only and ``∂NF/∂y`` in x only, so over the
+        part of the cell inside the box the gradient spans exactly the rectangle of
+        their values at the part's edges: (C, 2) lower and upper corners.
+        """
         h = self.resolution_m
-        x0, y0 = self.origin_xy
-        c0 = int(np.clip(np.floor((r0[0] - reach - x0) / h), 0, self._cols - 1))
-        c1 = int(np.clip(np.floor((r0[0] + reach - x0) / h), 0, self._cols - 1))
-        q0 = int(np.clip(np.floor((r0[1] - reach - y0) / h), 0, self._rows - 1))
-        q1 = int(np.clip(np.floor((r0[1] + reach - y0) / h), 0, self._rows - 1))
-        sl = (slice(q0, q1 + 1), slice(c0, c1 + 1))
-        valid = self.cells.valid[sl]
-        lo = self.cells.grad_lo[(slice(None),) + sl][:, valid].T
-        hi = self.cells.grad_hi[(slice(None),) + sl][:, valid].T
+        fx0 = (r0[0] - reach - self.origin_xy[0]) / h
+        fx1 = (r0[0] + reach - self.origin_xy[0]) / h
+        fy0 = (r0[1] - reach - self.origin_xy[1]) / h
+        fy1 = (r0[1] + reach - self.origin_xy[1]) / h
+        c0 = int(np.clip(np.floor(fx0), 0, self._cols - 1))
+        c1 = int(np.clip(np.floor(fx1), 0, self._cols - 1))
+        q0 = int(np.clip(np.floor(fy0), 0, self._rows - 1))
+        q1 = int(np.clip(np.floor(fy1), 0, self._rows - 1))
+        rr, cc = np.nonzero(self.cells.valid[q0 : q1 + 1, c0 : c1 + 1])
+        rr, cc = rr + q0, cc + c0
+        f00, f10, f01, f11 = (self.cells.corners[k, rr, cc] for k in range(4))
+        s0, s1 = np.clip(fx0 - cc, 0, 1), np.clip(fx1 - cc, 0, 1)
+        t0, t1 = np.clip(fy0 - rr, 0, 1), np.clip(fy1 - rr, 0, 1)
+        dxb, dxt = (f10 - f00) / h, (f11 - f01) / h
+        dyl, dyr = (f01 - f00) / h, (f11 - f10) / h
+        gx_a, gx_b = dxb + (dxt - dxb) * t0, dxb + (dxt - dxb) * t1
+        gy_a, gy_b = dyl + (dyr - dyl) * s0, dyl + (dyr - dyl) * s1
+        lo = np.stack([np.minimum(gx_a, gx_b), np.minimum(gy_a, gy_b)], axis=-1)
+        hi = np.stack([np.maximum(gx_a, gx_b), np.maximum(gy_a, gy_b)], axis=-1)
         return lo, hi
 
     @staticmethod
