@@ -65,6 +65,12 @@ class CellSpans:
     dr: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    _lookups: tuple[tuple[int, int, int, int, int], ...] = field(
+        init=False, repr=False, compare=False, default=()
+    )
+    extent: tuple[int, int, int, int] = field(
+        init=False, repr=False, compare=False, default=(0,) * 4
+    )
 
     def __post_init__(self) -> None:
         arrays = [
@@ -77,6 +83,17 @@ class CellSpans:
         for name, a in zip(("dr", "lo", "hi"), arrays, strict=True):
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        object.__setattr__(self, "_lookups", _group_lookups(*arrays))
+        object.__setattr__(
+            self,
+            "extent",
+            (
+                int(arrays[0].min()),
+                int(arrays[0].max()),
+                int(arrays[1].min()),
+                int(arrays[2].max()),
+            ),
+        )
 
     def mask(self) -> tuple[np.ndarray, int, int]:
         """Dense kernel ``(mask, dr_min, dc_min)``: ``mask[dr - dr_min, dc - dc_min]``."""
@@ -85,6 +102,36 @@ class CellSpans:
         for d, lo, hi in zip(self.dr, self.lo, self.hi, strict=True):
             m[d - r0, lo - c0 : hi - c0 + 1] = True
         return m, r0, c0
+
+
+def _group_lookups(
+    dr: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[tuple[int, int, int, int, int], ...]:
+    """Sparse-table lookups of a kernel, grouped into runs one strided view can OR at once.
+
+    Span ``[lo, hi]`` of width ``w`` is the OR of table ``T_j`` (``2^j <= w < 2^(j+1)``)
+    at columns ``lo`` and ``hi - 2^j + 1``. Consecutive rows whose lookup uses the same
+    ``j`` and whose column moves by a constant step form one group
+    ``(j, dr_first, col_first, step, length)``; a disc's boundary splits into few such
+    straight runs, so a kernel of ~2R rows costs far fewer than 4R array operations.
+    """
+    entries = []
+    for d, a, b in zip(dr.tolist(), lo.tolist(), hi.tolist(), strict=True):
+        j = (b - a + 1).bit_length() - 1
+        entries.append((j, d, a))
+        entries.append((j, d, b - 2**j + 1))
+    groups: list[list[int]] = []
+    for seq in (entries[0::2], entries[1::2]):
+        cur: list[int] | None = None
+        for j, d, c in seq:
+            if cur is not None and cur[0] == j and d == cur[1] + cur[4]:
+                step = c - (cur[2] + cur[3] * (cur[4] - 1))
+                if cur[4] == 1 or step == cur[3]:
+                    cur[3], cur[4] = step, cur[4] + 1
+                    continue
+            cur = [j, d, c, 0, 1]
+            groups.append(cur)
+    return tuple(tuple(g) for g in groups)  # type: ignore[misc]
 
 
 @runtime_checkable
@@ -149,11 +196,12 @@ class Disc:
         gy = np.maximum(0.0, np.abs(drs * h - dy) - h)
         gx = np.maximum(0.0, np.abs(dcs * h - dx) - h)
         inside = gy[:, None] ** 2 + gx[None, :] ** 2 <= rho * rho
-        rows = np.flatnonzero(inside.any(axis=1))
-        # gx is convex in dc, so each row's members are contiguous; min/max is exact.
-        lo = np.array([dcs[np.flatnonzero(inside[k])[0]] for k in rows])
-        hi = np.array([dcs[np.flatnonzero(inside[k])[-1]] for k in rows])
-        return CellSpans(drs[rows], lo, hi)
+        nonempty = inside.any(axis=1)
+        inside = inside[nonempty]
+        # gx is convex in dc, so each row's members are contiguous: first and last suffice.
+        lo = dcs[np.argmax(inside, axis=1)]
+        hi = dcs[dcs.size - 1 - np.argmax(inside[:, ::-1], axis=1)]
+        return CellSpans(drs[nonempty], lo, hi)
 
 
 def regions_from_certificate(cert: object) -> tuple[Disc, ...]:
@@ -202,6 +250,12 @@ def _right_distance(src: np.ndarray, cap: int) -> np.ndarray:
     return dist.astype(dtype)
 
 
+def _extent(kernels: Sequence[CellSpans]) -> tuple[int, int, int, int]:
+    """``(dr_min, dr_max, dc_min, dc_max)`` over all kernels."""
+    e = [k.extent for k in kernels]
+    return min(x[0] for x in e), max(x[1] for x in e), min(x[2] for x in e), max(x[3] for x in e)
+
+
 def _pack_rows_strided(buf: np.ndarray, words: int) -> np.ndarray:
     """Pack ``64·words`` 0/1 rows: bit ``k`` of ``out[w, c]`` is row ``k·words + w``.
 
@@ -218,8 +272,11 @@ def _pack_rows_strided(buf: np.ndarray, words: int) -> np.ndarray:
 def _unpack_rows_strided(words_arr: np.ndarray) -> np.ndarray:
     """Inverse of :func:`_pack_rows_strided`: a bool array of ``64·words`` rows."""
     s, n = words_arr.shape
-    by = words_arr.astype("<u8", copy=False).view(np.uint8).reshape(s, n, 8).transpose(2, 0, 1)
-    out = np.empty((8, 8, s, n), dtype=np.uint8)
+    # Bytes first made contiguous per bit plane, so each unpacking pass streams.
+    by = np.ascontiguousarray(
+        words_arr.astype("<u8", copy=False).view(np.uint8).reshape(s * n, 8).T
+    )
+    out = np.empty((8, 8, s * n), dtype=np.uint8)
     for j in range(8):
         np.bitwise_and(by >> np.uint8(j), np.uint8(1), out=out[:, j])
     return out.reshape(64 * s, n).view(bool)
@@ -237,15 +294,11 @@ def _blocked_bits(
     in-place ORs over ``rows·cols/64`` words.
     """
     rows, cols = occupied.shape
-    out = np.ones((rows, cols), dtype=bool)
-    dr_min = min(int(k.dr.min()) for k in kernels)
-    dr_max = max(int(k.dr.max()) for k in kernels)
-    lo_min = min(int(k.lo.min()) for k in kernels)
-    hi_max = max(int(k.hi.max()) for k in kernels)
+    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
     va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
     vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
     if va1 <= va0 or vb1 <= vb0:
-        return out
+        return np.ones((rows, cols), dtype=bool)
     words = -(-rows // 64)
     buf = np.zeros((64 * words, cols), dtype=np.uint8)
     if unknown is None:
@@ -255,36 +308,56 @@ def _blocked_bits(
     x = _pack_rows_strided(buf, words)
     # Word row w + dr of the source, for w in [0, words) and every kernel dr: row
     # k·words + w + dr is bit k + q of word row (w + dr) mod words, q = (w + dr) // words.
-    wp = np.arange(dr_min, words + dr_max)
-    q, rem = np.divmod(wp, words)
-    y = x[rem]
-    for qv in np.unique(q).tolist():
-        sel = slice(int(np.searchsorted(q, qv)), int(np.searchsorted(q, qv, side="right")))
-        if abs(qv) >= 64:
-            y[sel] = 0
-        elif qv > 0:
-            y[sel] >>= np.uint64(qv)
-        elif qv < 0:
-            y[sel] <<= np.uint64(-qv)
+    # Whole groups of ``words`` word rows share q, so each group is x shifted by q bits.
+    g0, g1 = dr_min // words, (words - 1 + dr_max) // words
+    q = np.arange(g0, g1 + 1)
+    y3 = np.zeros((q.size, words, cols), dtype=np.uint64)
+    # Shifts of 64 or more bits are undefined in C: those groups lie outside, stay 0.
+    n0, z, p1 = (int(np.searchsorted(q, v)) for v in (-63, 0, 64))
+    if z < q.size and q[z] == 0:
+        y3[z] = x
+    np.left_shift(x[None], (-q[n0:z]).astype(np.uint64)[:, None, None], out=y3[n0:z])
+    np.right_shift(x[None], q[z + 1 : p1].astype(np.uint64)[:, None, None], out=y3[z + 1 : p1])
+    y = y3.reshape(-1, cols)
+    base_row = g0 * words
     widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
     tables = [y]
     while 2 ** len(tables) <= max(widths):
-        step = 2 ** (len(tables) - 1)
-        t = tables[-1].copy()
-        t[:, :-step] |= tables[-1][:, step:]
+        step, prev = 2 ** (len(tables) - 1), tables[-1]
+        t = np.empty_like(prev)
+        np.bitwise_or(prev[:, :-step], prev[:, step:], out=t[:, :-step])
+        t[:, -step:] = prev[:, -step:]
         tables.append(t)
-    acc = np.zeros((words, vb1 - vb0), dtype=np.uint64)
+    # Leader cells whose kernel leaves the map see outside space: all their bits set.
+    acc = np.zeros((words, cols), dtype=np.uint64)
+    acc[:, :vb0] = ~np.uint64(0)
+    acc[:, vb1:] = ~np.uint64(0)
+    bad = np.r_[0:va0, va1 : 64 * words]
+    row_mask = np.zeros(words, dtype=np.uint64)
+    np.bitwise_or.at(
+        row_mask, bad % words, np.left_shift(np.uint64(1), (bad // words).astype(np.uint64))
+    )
+    acc |= row_mask[:, None]
+    win = acc[:, vb0:vb1]
+    n = vb1 - vb0
     for k in kernels:
-        for d, lo, hi in zip(k.dr.tolist(), k.lo.tolist(), k.hi.tolist(), strict=True):
-            j = (hi - lo + 1).bit_length() - 1
+        for j, d, c, step, length in k._lookups:
             t = tables[j]
-            r = d - dr_min
-            acc |= t[r : r + words, vb0 + lo : vb1 + lo]
-            c = hi - 2**j + 1
-            if c != lo:
-                acc |= t[r : r + words, vb0 + c : vb1 + c]
-    out[va0:va1, vb0:vb1] = _unpack_rows_strided(acc)[va0:va1]
-    return out
+            r0, c0 = d - base_row, vb0 + c
+            if length == 1:
+                win |= t[r0 : r0 + words, c0 : c0 + n]
+                continue
+            # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
+            s0, s1 = t.strides
+            run = np.ndarray(
+                (length, words, n),
+                dtype=t.dtype,
+                buffer=t,
+                offset=r0 * s0 + c0 * s1,
+                strides=(s0 + step * s1, s0, s1),
+            )
+            win |= np.bitwise_or.reduce(run, axis=0)
+    return _unpack_rows_strided(acc)[:rows]
 
 
 def _blocked_window(
@@ -303,10 +376,7 @@ def _blocked_window(
     the map also leaves the window, so both get the whole-map answer.
     """
     rows, cols = occupied.shape
-    dr_min = min(int(k.dr.min()) for k in kernels)
-    dr_max = max(int(k.dr.max()) for k in kernels)
-    lo_min = min(int(k.lo.min()) for k in kernels)
-    hi_max = max(int(k.hi.max()) for k in kernels)
+    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
     r0, r1 = max(0, min(a0, a0 + dr_min)), min(rows, max(a1, a1 + dr_max))
     c0, c1 = max(0, min(b0, b0 + lo_min)), min(cols, max(b1, b1 + hi_max))
     unk = None if unknown is None else unknown[r0:r1, c0:c1]
@@ -332,10 +402,7 @@ def _blocked_box(
     out = np.ones((a1 - a0, b1 - b0), dtype=bool)
     if a1 <= a0 or b1 <= b0:
         return out
-    dr_min = min(int(k.dr.min()) for k in kernels)
-    dr_max = max(int(k.dr.max()) for k in kernels)
-    lo_min = min(int(k.lo.min()) for k in kernels)
-    hi_max = max(int(k.hi.max()) for k in kernels)
+    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
     # Leader cells whose kernel stays on the map; the others see outside space: blocked.
     va0, va1 = max(a0, -dr_min), min(a1, rows - dr_max)
     vb0, vb1 = max(b0, -lo_min), min(b1, cols - hi_max)
@@ -468,10 +535,7 @@ class LeaderObstacleMap:
                 new_grid, self.regions, self.blocked, self.unknown_as_occupied, self.kernels
             )
         ks = self.kernels
-        dr_min = min(int(k.dr.min()) for k in ks)
-        dr_max = max(int(k.dr.max()) for k in ks)
-        lo_min = min(int(k.lo.min()) for k in ks)
-        hi_max = max(int(k.hi.max()) for k in ks)
+        dr_min, dr_max, lo_min, hi_max = _extent(ks)
         # Leader cell (a, b) reads source cells (a + dr, b + dc): it sees a change at
         # (r, c) iff a is in r - [dr_min, dr_max] and b in c - [lo_min, hi_max].
         a0, a1 = max(0, int(r.min()) - dr_max), min(rows, int(r.max()) - dr_min + 1)

@@ -364,3 +364,18 @@ def test_packed_path_equals_bytewise_on_multiword_maps(seed):
     assert np.array_equal(
         flo.update(new, rr.ravel(), cc.ravel()).blocked, leader_obstacles(new, discs).blocked
     )
+
+
+def test_regions_all_ahead_of_the_leader():
+    # No region at the leader: every kernel row shift is positive (exercises shifts that
+    # never include the unshifted word rows).
+    rng = np.random.default_rng(9)
+    occ = rng.random((150, 70)) < 0.02
+    grid = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    discs = [Disc((0.5, 3.0), 0.2), Disc((-0.4, 7.0), 0.3)]
+    from formopt.flo import _blocked_box
+
+    ks = tuple(d.cell_spans(0.1) for d in discs)
+    assert np.array_equal(
+        leader_obstacles(grid, discs).blocked, _blocked_box(occ, None, ks, 0, 150, 0, 70)
+    )
