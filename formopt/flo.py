@@ -314,10 +314,10 @@ def _blocked_bits(
     y3 = np.zeros((q.size, words, cols), dtype=np.uint64)
     # Shifts of 64 or more bits are undefined in C: those groups lie outside, stay 0.
     n0, z, p1 = (int(np.searchsorted(q, v)) for v in (-63, 0, 64))
-    if z < q.size and q[z] == 0:
-        y3[z] = x
+    z1 = z + 1 if z < q.size and q[z] == 0 else z
+    y3[z:z1] = x
     np.left_shift(x[None], (-q[n0:z]).astype(np.uint64)[:, None, None], out=y3[n0:z])
-    np.right_shift(x[None], q[z + 1 : p1].astype(np.uint64)[:, None, None], out=y3[z + 1 : p1])
+    np.right_shift(x[None], q[z1:p1].astype(np.uint64)[:, None, None], out=y3[z1:p1])
     y = y3.reshape(-1, cols)
     base_row = g0 * words
     widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
