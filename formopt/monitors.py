@@ -17,9 +17,9 @@ from formopt.grid import OccupancyGrid
 
 __all__ = ["UR_TOLERANCE_M", "ACCEL_TOLERANCE", "ObstacleDistance", "deviations"]
 
-# Deviations are integrated exactly (matrix exponential) or by RK4 at dt <= 0.01 s; the
-# rounding and RK4 errors are below 1e-9 m. One micrometre separates them from any
-# physically meaningful excess over a certified radius.
+# Deviations are integrated exactly (matrix exponential, rounding < 1e-12 m) or, for
+# unicycles, by RK4 (6e-7 m measured over 30 s of fast turning at dt = 0.01 s). One
+# micrometre is above both and far below any physically meaningful excess.
 UR_TOLERANCE_M = 1e-6
 # Relative tolerance on acceleration limits: floating rounding of the planner's disc clip.
 ACCEL_TOLERANCE = 1e-9

@@ -151,7 +151,7 @@ def test_unicycle_points_follow_the_linear_closed_loop():
             assert not sat.any()
             P, _ = point_state(S, 0.15)
             worst = max(worst, float(np.abs(P - z[:6].reshape(3, 2)).max()))
-    # RK4 global error over 5 s at dt = 0.01 (measured ~1e-8); far below a cell.
+    # RK4 global error over 5 s at dt = 0.01 (measured 3e-10); far below a cell.
     assert worst < 1e-6
 
 
