@@ -10,9 +10,11 @@ Two metrics (``docs/theory/navfn.md``):
 * ``euclidean`` — second-order fast marching (scikit-fmm) from the goal point: a
   continuous approximation of the true shortest obstacle-free path length.
 
-Values are in metres; unreachable cells are ``inf``. A bilinear interpolant through the
-cell centres gives ``value(xy)`` and ``gradient(xy)``; unreachable cells are filled
-first (see ``NavigationFunction.filled``) so that it is finite everywhere.
+Values are in metres; unreachable cells are ``inf``. ``value(xy)`` and ``gradient(xy)``
+are a bilinear interpolant in each cell through corner values averaged over the
+reachable cells sharing each grid vertex (never across a wall); ``interpolant_data()``
+gives finite cell-centre data for a CasADi B-spline, unreachable cells filled
+(``NavigationFunction.filled``).
 """
 
 from __future__ import annotations
@@ -285,56 +287,87 @@ class NavigationFunction:
         out.setflags(write=False)
         return out
 
-    def _coords(self, xy: np.ndarray):
+    @cached_property
+    def corners(self) -> np.ndarray:
+        """Values at the SW, SE, NW, NE corners of every cell, (4, rows, cols), m.
+
+        The interpolant is bilinear in each cell through these. At a grid vertex a
+        reachable cell takes the mean of the reachable cells sharing that vertex, except
+        when only it and its diagonal opposite are reachable there (a pinch the path may
+        not cut): then its own value. Edge-adjacent reachable cells thus agree along
+        their shared edge (continuity), and values never mix across a wall. Other cells
+        use the vertex means of :attr:`filled`.
+        """
+        vals = self.values
+        ok = np.isfinite(vals)
+        p = np.pad(np.where(ok, vals, np.nan), 1, constant_values=np.nan)
+        # vertex (i, j) touches cells SW = (i-1, j-1), SE = (i-1, j), NW = (i, j-1), NE = (i, j)
+        sw, se, nw, ne = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+        quad = np.stack([sw, se, nw, ne])
+        count = np.isfinite(quad).sum(axis=0)
+        with np.errstate(invalid="ignore"):
+            mean = np.nansum(quad, axis=0) / count
+        fin = np.isfinite(quad)
+        pinch_a = fin[0] & fin[3] & ~fin[1] & ~fin[2]  # SW and NE only
+        pinch_b = fin[1] & fin[2] & ~fin[0] & ~fin[3]  # SE and NW only
+        at_sw = np.where(pinch_a, ne, mean)[:-1, :-1]  # a cell is the NE cell of its SW vertex
+        at_se = np.where(pinch_b, nw, mean)[:-1, 1:]
+        at_nw = np.where(pinch_b, se, mean)[1:, :-1]
+        at_ne = np.where(pinch_a, sw, mean)[1:, 1:]
+        reach = np.stack([at_sw, at_se, at_nw, at_ne])
+        fp = np.pad(self.filled, 1, mode="edge")
+        fmean = 0.25 * (fp[:-1, :-1] + fp[:-1, 1:] + fp[1:, :-1] + fp[1:, 1:])
+        other = np.stack([fmean[:-1, :-1], fmean[:-1, 1:], fmean[1:, :-1], fmean[1:, 1:]])
+        out = np.where(ok, reach, other)
+        out.setflags(write=False)
+        return out
+
+    def _locate(self, xy: np.ndarray):
         xy = np.asarray(xy, dtype=float)
         if xy.shape[-1:] != (2,):
             raise MapError(f"navfn: expected points of shape (..., 2), got {xy.shape}")
         h = self.resolution_m
         rows, cols = self.shape
-        u = (xy[..., 0] - self.origin_xy[0]) / h - 0.5
-        v = (xy[..., 1] - self.origin_xy[1]) / h - 0.5
-        uc = np.clip(u, 0.0, cols - 1.0)
-        vc = np.clip(v, 0.0, rows - 1.0)
-        j0 = np.minimum(np.floor(uc).astype(np.int64), max(cols - 2, 0))
-        i0 = np.minimum(np.floor(vc).astype(np.int64), max(rows - 2, 0))
-        j1 = np.minimum(j0 + 1, cols - 1)
-        i1 = np.minimum(i0 + 1, rows - 1)
-        s, t = uc - j0, vc - i0
-        inside_u = (u >= 0) & (u <= cols - 1)
-        inside_v = (v >= 0) & (v <= rows - 1)
-        return i0, i1, j0, j1, s, t, inside_u, inside_v
+        u = (xy[..., 0] - self.origin_xy[0]) / h
+        v = (xy[..., 1] - self.origin_xy[1]) / h
+        uc = np.clip(np.nan_to_num(u), 0.0, float(cols))
+        vc = np.clip(np.nan_to_num(v), 0.0, float(rows))
+        col = np.minimum(np.floor(uc).astype(np.int64), cols - 1)
+        row = np.minimum(np.floor(vc).astype(np.int64), rows - 1)
+        s, t = uc - col, vc - row
+        inside_u = (u >= 0) & (u <= cols)
+        inside_v = (v >= 0) & (v <= rows)
+        f = self.corners[:, row, col]
+        return f, s, t, inside_u, inside_v
 
     def value(self, xy: np.ndarray) -> np.ndarray:
-        """Bilinear interpolant of the filled values at points ``xy`` (..., 2), m."""
-        f = self.filled
-        i0, i1, j0, j1, s, t, _, _ = self._coords(xy)
-        return (
-            f[i0, j0] * (1 - s) * (1 - t)
-            + f[i0, j1] * s * (1 - t)
-            + f[i1, j0] * (1 - s) * t
-            + f[i1, j1] * s * t
-        )
+        """The interpolant at points ``xy`` (..., 2), m; clamped to the map outside it.
+
+        Bilinear in each cell through :attr:`corners`: continuous over the reachable
+        cells, equal to ``values`` up to the corner averaging (at most half a cell of
+        path length).
+        """
+        (f00, f10, f01, f11), s, t, _, _ = self._locate(xy)
+        return f00 * (1 - s) * (1 - t) + f10 * s * (1 - t) + f01 * (1 - s) * t + f11 * s * t
 
     def gradient(self, xy: np.ndarray) -> np.ndarray:
         """Gradient of :meth:`value` at points ``xy`` (..., 2), (..., 2), m/m.
 
-        Beyond the outermost cell centres the interpolant is constant across the border,
-        so the normal component is 0 there.
+        Outside the map the interpolant is constant across the border, so the normal
+        component is 0 there.
         """
-        f = self.filled
+        (f00, f10, f01, f11), s, t, in_u, in_v = self._locate(xy)
         h = self.resolution_m
-        i0, i1, j0, j1, s, t, in_u, in_v = self._coords(xy)
-        gx = ((f[i0, j1] - f[i0, j0]) * (1 - t) + (f[i1, j1] - f[i1, j0]) * t) / h
-        gy = ((f[i1, j0] - f[i0, j0]) * (1 - s) + (f[i1, j1] - f[i0, j1]) * s) / h
-        gx = np.where(in_u & (j1 > j0), gx, 0.0)
-        gy = np.where(in_v & (i1 > i0), gy, 0.0)
-        return np.stack((gx, gy), axis=-1)
+        gx = ((f10 - f00) * (1 - t) + (f11 - f01) * t) / h
+        gy = ((f01 - f00) * (1 - s) + (f11 - f10) * s) / h
+        return np.stack((np.where(in_u, gx, 0.0), np.where(in_v, gy, 0.0)), axis=-1)
 
     def interpolant_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x_knots, y_knots, values)`` for a CasADi B-spline interpolant.
 
-        ``values`` has shape ``(len(x_knots), len(y_knots))`` and is finite; pass
-        ``values.ravel(order="F")`` to ``casadi.interpolant(name, "bspline", [x, y], ...)``.
+        Knots are the cell centres; ``values`` is :attr:`filled` transposed, shape
+        ``(len(x_knots), len(y_knots))``, finite; pass ``values.ravel(order="F")`` to
+        ``casadi.interpolant(name, "bspline", [x, y], ...)``.
         """
         rows, cols = self.shape
         h = self.resolution_m
@@ -343,32 +376,25 @@ class NavigationFunction:
         return x, y, np.ascontiguousarray(self.filled.T)
 
     def max_gradient_norm(self) -> float:
-        """Largest ‖∇ value‖ over every interpolation square touching a reachable cell.
+        """Exact ``max ‖gradient‖`` of the interpolant over the reachable cells.
 
-        On a square the bilinear gradient's components are affine, so its norm is
-        convex and peaks at a corner: the maximum over corners is exact for the squares
-        and an upper bound over the reachable region.
+        In a cell the bilinear gradient's components are affine, so its norm is convex
+        and peaks at one of the four corners: the maximum over corners is the maximum.
         """
         return self._max_gradient_norm
 
     @cached_property
     def _max_gradient_norm(self) -> float:
-        f = self.filled
-        h = self.resolution_m
-        fin = np.isfinite(self.values)
-        rows, cols = f.shape
-        if rows == 1 and cols == 1:
+        ok = np.isfinite(self.values)
+        if not ok.any():
             return 0.0
-        fp = np.pad(f, ((0, 1 if rows == 1 else 0), (0, 1 if cols == 1 else 0)), mode="edge")
-        fm = np.pad(fin, ((0, 1 if rows == 1 else 0), (0, 1 if cols == 1 else 0)), mode="edge")
-        gx0 = (fp[:-1, 1:] - fp[:-1, :-1]) / h  # along the square's lower edge
-        gx1 = (fp[1:, 1:] - fp[1:, :-1]) / h
-        gy0 = (fp[1:, :-1] - fp[:-1, :-1]) / h  # along its left edge
-        gy1 = (fp[1:, 1:] - fp[:-1, 1:]) / h
-        corners = [np.hypot(a, b) for a in (gx0, gx1) for b in (gy0, gy1)]
-        norm = np.maximum.reduce(corners)
-        touch = fm[:-1, :-1] | fm[1:, :-1] | fm[:-1, 1:] | fm[1:, 1:]
-        return float(norm[touch].max()) if touch.any() else 0.0
+        f00, f10, f01, f11 = (c[ok] for c in self.corners)
+        h = self.resolution_m
+        dx_bot, dx_top = (f10 - f00) / h, (f11 - f01) / h
+        dy_left, dy_right = (f01 - f00) / h, (f11 - f10) / h
+        norms = [np.hypot(dx_bot, dy_left), np.hypot(dx_bot, dy_right),
+                 np.hypot(dx_top, dy_left), np.hypot(dx_top, dy_right)]
+        return float(np.max(np.maximum.reduce(norms)))
 
     # --- incremental update -------------------------------------------------------
     def update(

@@ -259,14 +259,47 @@ def room_nf():
     return navigation_function(grid, (10.5, 10.5))
 
 
-def test_interpolant_through_cell_centres_and_finite(room_nf):
-    nf = room_nf
-    fin = np.isfinite(nf.values)
-    cells = np.argwhere(fin)
-    xy = nf._grid().cell_center(cells[:, 0], cells[:, 1])
-    np.testing.assert_allclose(nf.value(xy), nf.values[fin], rtol=0, atol=1e-9)
+def _vertex_reference(values: np.ndarray, r: int, c: int, corner: tuple[int, int]) -> float:
+    """Corner value of cell (r, c) by the rule, written out cell by cell."""
+    dr, dc = corner  # (0, 0) = SW vertex, (1, 1) = NE vertex of the cell
+    vr, vc = r + dr, c + dc  # the vertex; it touches cells (vr-1|vr, vc-1|vc)
+    around = {}
+    for rr in (vr - 1, vr):
+        for cc in (vc - 1, vc):
+            if 0 <= rr < values.shape[0] and 0 <= cc < values.shape[1]:
+                if np.isfinite(values[rr, cc]):
+                    around[(rr, cc)] = values[rr, cc]
+    opposite = (2 * vr - 1 - r, 2 * vc - 1 - c)
+    if len(around) == 2 and opposite in around:
+        return values[r, c]  # a diagonal pinch: no mixing
+    return float(np.mean(list(around.values())))
+
+
+def test_corner_values_follow_the_rule_and_interpolant_is_continuous():
+    rng = np.random.default_rng(7)
+    grid = OccupancyGrid(rng.random((12, 15)) < 0.3, 0.5, (1.0, 2.0))
+    cells = np.argwhere(~grid.occupied)
+    nf = navigation_function(grid, grid.cell_center(*cells[0]))
+    reach = np.argwhere(np.isfinite(nf.values))
+    for r, c in reach:
+        for k, corner in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+            assert nf.corners[k, r, c] == pytest.approx(_vertex_reference(nf.values, r, c, corner))
+    # continuity across every edge shared by two reachable cells
+    x0, y0 = grid.origin_xy
+    for r, c in reach:
+        if c + 1 < grid.cols and np.isfinite(nf.values[r, c + 1]):
+            t = rng.random()
+            x = x0 + (c + 1) * 0.5
+            y = y0 + (r + t) * 0.5
+            left = nf.value(np.array([x - 1e-9, y]))
+            right = nf.value(np.array([x + 1e-9, y]))
+            assert left == pytest.approx(right, abs=1e-7)
     assert np.isfinite(nf.filled).all()
+    fin = np.isfinite(nf.values)
     np.testing.assert_array_equal(nf.filled[fin], nf.values[fin])
+    # the interpolant stays within half a cell diagonal of the cell values
+    xy = grid.cell_center(reach[:, 0], reach[:, 1])
+    assert np.max(np.abs(nf.value(xy) - nf.values[fin])) <= SQ2 * 0.5
 
 
 def test_gradient_matches_finite_differences(room_nf):
@@ -292,18 +325,31 @@ def test_max_gradient_norm_is_a_true_max(room_nf):
     sampled = np.linalg.norm(nf.gradient(xy), axis=-1)
     m = nf.max_gradient_norm()
     assert sampled.max() <= m + 1e-9
-    # attained at a corner (cell centre) of some square touching a reachable cell
+    # attained at a corner of some reachable cell: probe just inside every corner
     centres = nf._grid().cell_center(fin[:, 0], fin[:, 1])
-    probes = np.concatenate([centres + s * np.array(d) for s in (1e-7,)
+    probes = np.concatenate([centres + (0.5 - 1e-7) * np.array(d)
                              for d in ((1, 1), (1, -1), (-1, 1), (-1, -1))])
     assert np.linalg.norm(nf.gradient(probes), axis=-1).max() == pytest.approx(m, rel=1e-5)
 
 
+@pytest.mark.parametrize("path", ALL_MAPS, ids=lambda p: p.name)
+def test_gradient_bounded_on_every_map(path):
+    # thin walls separate values hundreds of metres apart; corner values never mix
+    # across them, so the slope stays that of a distance function near obstacles
+    # (measured max 2.24 = √5 on these maps, 1.21 in open space)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(path)
+    cells = np.argwhere(~grid.occupied)
+    goal = grid.cell_center(*cells[len(cells) // 3])
+    for metric in ("octile", "euclidean"):
+        assert navigation_function(grid, goal, metric=metric).max_gradient_norm() <= 2.25
+
+
 def test_gradient_norm_about_one_in_open_space():
     grid = OccupancyGrid(np.zeros((60, 60), bool), 0.1)
-    # bilinear through octile values: along a diagonal the upper edge of a square has
-    # slope √2 - 1 in x and y, so |∇| dips to 2 - √2 ≈ 0.59; at 22.5° it is 1.08
-    bounds = {"octile": (2 - SQ2 - 1e-9, 1.27), "euclidean": (0.9, 1.1)}
+    # octile's own slope is 1 to 1/cos(22.5°) ≈ 1.08; corner averaging bends it a little
+    bounds = {"octile": (0.75, 1.25), "euclidean": (0.85, 1.1)}
     for metric, (lo, hi) in bounds.items():
         nf = navigation_function(grid, (3.0, 3.0), metric=metric)
         rng = np.random.default_rng(0)
@@ -311,7 +357,7 @@ def test_gradient_norm_about_one_in_open_space():
         far = np.linalg.norm(xy - 3.0, axis=1) > 0.5
         norms = np.linalg.norm(nf.gradient(xy[far]), axis=-1)
         assert lo < norms.min() and norms.max() < hi
-        assert nf.max_gradient_norm() <= SQ2 + 1e-6  # √2 next to the goal cell
+        assert nf.max_gradient_norm() <= 1.25
 
 
 def test_casadi_bspline_from_interpolant_data(room_nf):
@@ -321,7 +367,9 @@ def test_casadi_bspline_from_interpolant_data(room_nf):
     f = casadi.interpolant("nf", "bspline", [x, y], v.ravel(order="F"))
     pts = np.array([[10.5, 20.5], [40.5, 3.5], [60.5, 60.5]])
     got = np.array([float(f(p)) for p in pts])
-    np.testing.assert_allclose(got, room_nf.value(pts), rtol=0, atol=1e-6)
+    x_i = np.searchsorted(x, pts[:, 0])
+    y_i = np.searchsorted(y, pts[:, 1])
+    np.testing.assert_allclose(got, room_nf.filled[y_i, x_i], rtol=0, atol=1e-6)
 
 
 # --- incremental update ------------------------------------------------------------------
