@@ -379,3 +379,55 @@ def test_regions_all_ahead_of_the_leader():
     assert np.array_equal(
         leader_obstacles(grid, discs).blocked, _blocked_box(occ, None, ks, 0, 150, 0, 70)
     )
+
+
+# --- command line ------------------------------------------------------------------------
+
+_ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+_MAP = _ROOT / "tests" / "data" / "ros" / "turtlebot3_world" / "map.yaml"
+_FORMATION = _ROOT / "examples" / "paper_triangle.toml"
+
+
+def test_cli_json_and_npz_match_the_library(tmp_path, capsys):
+    import json
+
+    from formopt.certify import certify
+    from formopt.cli import main
+    from formopt.formation import load_formation
+    from formopt.grid import load_map
+
+    out = tmp_path / "flo.npz"
+    code = main(["flo", str(_MAP), "--formation", str(_FORMATION), "--out", str(out), "--json"])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report) == {"rows", "cols", "flo_cells", "compute_s"}
+    grid = load_map(_MAP)
+    regions = regions_from_certificate(certify(load_formation(_FORMATION), method="exact"))
+    expected = leader_obstacles(grid, regions).blocked
+    with np.load(out) as data:
+        assert set(data.files) == {"flo", "occupied", "resolution", "origin"}
+        assert data["flo"].dtype == bool and np.array_equal(data["flo"], expected)
+        assert np.array_equal(data["occupied"], grid.occupied)
+        assert float(data["resolution"]) == grid.resolution_m
+        assert tuple(data["origin"]) == grid.origin_xy
+    assert (report["rows"], report["cols"]) == grid.shape
+    assert report["flo_cells"] == int(expected.sum())
+    assert 0 < report["compute_s"] < 10
+
+
+def test_cli_png_and_bad_inputs(tmp_path, capsys):
+    from formopt.cli import main
+
+    png = tmp_path / "flo.png"
+    assert main(["flo", str(_MAP), "--formation", str(_FORMATION), "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    # Existing output without --force, a wrong suffix, a missing map: one line, exit 2.
+    for argv in (
+        ["flo", str(_MAP), "--formation", str(_FORMATION), "--out", str(png)],
+        ["flo", str(_MAP), "--formation", str(_FORMATION), "--out", str(tmp_path / "x.txt")],
+        ["flo", str(tmp_path / "missing.yaml"), "--formation", str(_FORMATION)],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "error" in err[0]
