@@ -147,7 +147,7 @@ class ContinuousPlanner(DiscretePlanner):
 
     def with_maps(self, flo: Any, nf: Any) -> ContinuousPlanner:
         """The same planner on changed maps (the NLP is rebuilt), keeping the previous plan."""
-        out = type(self)(self.config, flo, nf, previous=self.previous)
+        out = super().with_maps(flo, nf)
         out.fallbacks = self.fallbacks
         return out
 
@@ -232,5 +232,5 @@ class ContinuousPlanner(DiscretePlanner):
         plan = dataclasses.replace(
             plan, solve_s=time.perf_counter() - start, fallback_reason=reason
         )
-        self.previous = plan
+        self._remember(plan, position, velocity)
         return plan

@@ -102,10 +102,44 @@ class DiscretePlanner:
         self.window = sample_window(config)
         self.window.setflags(write=False)
         self.previous = previous
+        # State the previous (checked) plan predicts for now; while the leader is there,
+        # braking from it is the previous plan's own checked braking.
+        self._expected: tuple[np.ndarray, np.ndarray] | None = None
 
     def with_maps(self, flo: Any, nf: Any) -> DiscretePlanner:
-        """The same planner on changed maps, keeping the previous plan."""
-        return type(self)(self.config, flo, nf, previous=self.previous)
+        """The same planner on changed maps, keeping the previous plan.
+
+        The previous plan's braking stays trusted only if no cell became blocked.
+        """
+        out = type(self)(self.config, flo, nf, previous=self.previous)
+        old = ~self.problem.cells.valid
+        new = ~out.problem.cells.valid
+        if old.shape == new.shape and not (new & ~old).any():
+            out._expected = self._expected
+        return out
+
+    def _trusted(self, position: np.ndarray, velocity: np.ndarray, m: int) -> np.ndarray | None:
+        if self._expected is None:
+            return None
+        r, v = self._expected
+        # Rounding of the state update (a few ulps of O(10) m) is far inside the 1e-9-cell
+        # growth of the boxes that checked the previous plan.
+        tol = 1e-12 * (1.0 + float(np.abs(r).max()))
+        if np.abs(position - r).max() > tol or np.abs(velocity - v).max() > tol:
+            return None
+        out = np.zeros(m, dtype=bool)
+        out[-1] = True
+        return out
+
+    def _remember(self, plan: PlanStep, position: np.ndarray, velocity: np.ndarray) -> None:
+        self.previous = plan
+        if plan.admissible < 1:
+            self._expected = None
+            return
+        tau = plan.accel_duration_s
+        r = position + velocity * tau + 0.5 * plan.accel * tau**2
+        v = velocity + plan.accel * tau
+        self._expected = (r + v * (self.config.control_period_s - tau), v)
 
     # --- one step ----------------------------------------------------------------
     def candidates(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +156,9 @@ class DiscretePlanner:
     ) -> Evaluation:
         """Evaluate the candidates of this step (``best_only``: pruned exact check)."""
         accel, durations = self.candidates(velocity)
-        return self.problem.evaluate(position, velocity, accel, durations, best_only=best_only)
+        trusted = self._trusted(position, velocity, accel.shape[0])
+        return self.problem.evaluate(position, velocity, accel, durations,
+                                     best_only=best_only, trusted=trusted)
 
     def _choose(self, ev: Evaluation, position: np.ndarray) -> int:
         value = np.where(ev.admissible, ev.value, np.inf)
@@ -136,7 +172,7 @@ class DiscretePlanner:
         ev = self.evaluate(position, velocity)
         best = self._best(ev, position)
         plan = self._plan(ev, best, time.perf_counter() - start)
-        self.previous = plan
+        self._remember(plan, position, velocity)
         return plan
 
     def _best(self, ev: Evaluation, position: np.ndarray) -> int:

@@ -309,6 +309,7 @@ class Problem:
         duration_s: np.ndarray | None = None,
         *,
         best_only: bool = False,
+        trusted: np.ndarray | None = None,
     ) -> Evaluation:
         """Check and score candidates ``accel`` (M, 2) from state ``(position, velocity)``.
 
@@ -316,6 +317,9 @@ class Problem:
         exact path check runs in order of increasing value and stops at the first
         candidate that passes: the least-value admissible candidate is the same as with
         the full check, but ``safe``/``admissible`` are True only for checked ones.
+        ``trusted`` (M,) marks candidates whose path is part of an already checked path
+        (the previous plan's braking, docs/theory/cdwa.md): their path check is skipped
+        because re-boxing a sub-segment need not reproduce the earlier (sound) boxes.
         """
         cfg = self.config
         a = cfg.accel_max
@@ -354,12 +358,16 @@ class Problem:
                 idx, pending = pending[:chunk], pending[chunk:]
                 ok, nodes[idx] = self._path(r0, v0, U[idx], tau[idx], direction[idx],
                                             stop_len[idx], unorm[idx])
+                if trusted is not None:
+                    ok |= trusted[idx]
                 path_ok[idx] = ok
                 if ok.any():
                     break
                 chunk *= 4
         else:
             path_ok, nodes = self._path(r0, v0, U, tau, direction, stop_len, unorm)
+            if trusted is not None:
+                path_ok |= trusted
         safe = speed_ok & path_ok
         value = np.where(safe, value, np.inf)
         return Evaluation(
