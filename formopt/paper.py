@@ -199,23 +199,31 @@ def free_intervals(free: np.ndarray, grid: OccupancyGrid,
 
 def ridge_y(nf_values: np.ndarray, grid: OccupancyGrid, x: float,
             y_range: tuple[float, float]) -> float | None:
-    """Centre (m) of the cells where the NF on column ``x`` peaks within ``y_range``.
+    """y (m) of the highest strict local maximum of the NF on column ``x`` in ``y_range``.
 
     A ridge of a navigation function is where the shortest paths split: along a line
-    across it, the NF has a strict local maximum. ``None`` when no finite interior
-    maximum exists in the range.
+    across it, the NF has a local maximum between two descending flanks. Only cells
+    with finite neighbours inside the range count; a plateau of equal maxima gives its
+    centre. ``None`` when there is no such maximum.
     """
     _, col = grid.cell_of(np.array([x, grid.origin_xy[1]]))
     ys = grid.cell_center(np.arange(grid.rows), int(col))[:, 1]
     vals = np.asarray(nf_values, dtype=float)[:, int(col)]
-    inside = np.flatnonzero((ys >= y_range[0]) & (ys <= y_range[1]) & np.isfinite(vals))
-    if inside.size < 3:
-        return None
-    k = inside[np.argmax(vals[inside])]
-    if k in (inside[0], inside[-1]):
-        return None
-    top = np.flatnonzero(np.isclose(vals[inside], vals[k], rtol=0, atol=1e-9))
-    return float(ys[inside[top]].mean())
+    idx = np.flatnonzero((ys >= y_range[0]) & (ys <= y_range[1]))
+    best: tuple[float, list[int]] | None = None
+    k = 1
+    while k < idx.size - 1:
+        # Extend over a plateau of equal values, then compare with both sides.
+        end = k
+        while end + 1 < idx.size - 1 and vals[idx[end + 1]] == vals[idx[k]]:
+            end += 1
+        left, right = vals[idx[k - 1]], vals[idx[end + 1]]
+        v = vals[idx[k]]
+        if np.isfinite([left, v, right]).all() and v > left and v > right:
+            if best is None or v > best[0]:
+                best = (float(v), list(idx[k:end + 1]))
+        k = end + 1
+    return None if best is None else float(ys[best[1]].mean())
 
 
 @dataclass(frozen=True, eq=False)

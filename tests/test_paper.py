@@ -56,9 +56,16 @@ def test_free_intervals_and_ridge_on_synthetic_grid() -> None:
                      (1, 4))
     ys = grid.cell_center(np.arange(10), 0)[:, 1]
     assert paper.ridge_y(values, grid, 0.2, (ys[3], ys[8])) == pytest.approx(ys[5])
-    # A maximum on the range's edge is no ridge; nor is a range without three finite cells.
+    # A maximum on the range's edge is no ridge; nor is one next to an unreachable cell.
     assert paper.ridge_y(values, grid, 0.2, (ys[5], ys[8])) is None
-    assert paper.ridge_y(values, grid, 0.2, (ys[8], ys[9])) is None
+    assert paper.ridge_y(values, grid, 0.2, (ys[7], ys[9])) is None
+    # A local maximum counts even when the flanks rise higher further out; a plateau
+    # gives its centre.
+    values = np.tile(np.array([9.0, 5.0, 6.0, 6.0, 5.0, 4.0, 4.5, 4.0, 9.0, 9.0])[:, None],
+                     (1, 4))
+    assert paper.ridge_y(values, grid, 0.2, (ys[0], ys[9])) == pytest.approx(
+        0.5 * (ys[2] + ys[3]))
+    assert paper.ridge_y(values, grid, 0.2, (ys[4], ys[9])) == pytest.approx(ys[6])
 
 
 # --- the command ---------------------------------------------------------------------

@@ -83,8 +83,9 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
     fig = plot.plot_map(grid, start=START, goal=GOAL,
                         title="obstacle set O (after the paper's Fig. 4)")
     ax = fig.axes[0]
-    _note(ax, "double passage", (5.4, 5.85), (6.2, 7.4))
-    _note(ax, "double passage", (5.4, 4.15), (6.2, 2.0))
+    _note(ax, "double passage", (5.45, 5.85), (6.4, 4.9))
+    _note(ax, "double passage", (5.45, 4.15), (6.4, 4.9))
+    _note(ax, "obstacle at (5, 5)", (5.6, 5.0), (3.0, 5.6))
     paths["obstacles"] = plot.save(fig, out / FIGURES["obstacles"])
 
     fig, axes = plot.new_figure(1, 2, figsize=(12.0, 5.0))
@@ -213,7 +214,7 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         f"| free y-intervals on x = {SLOT_XY[0]:g} (the slot) | "
         f"{_intervals(free_intervals(~grid.occupied, grid, SLOT_XY[0]))} | "
         f"{_intervals(m['paper'].slot())} | {_intervals(m['exact'].slot())} |",
-        f"| NF ridge on x = {x_mid:g} (y of the NF's maximum in [4, 6]) | — | "
+        f"| NF ridge on x = {x_mid:g} (y of the NF's local maximum in [4, 6]) | — | "
         f"{_fmt(ridge_y(m['paper'].nf.values, grid, x_mid, (4.0, 6.0)), 2)} | "
         f"{_fmt(ridge_y(m['exact'].nf.values, grid, x_mid, (4.0, 6.0)), 2)} |",
         f"| NF at the start, m | — | {_fmt(float(m['paper'].nf.value(np.asarray(sc.start))), 2)}"
@@ -238,6 +239,8 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         ("min clearance (body to obstacle), m", lambda s, k: _fmt(s["min_clearance_m"], 3)),
         ("max deviation / certified radius", lambda s, k: _fmt(s["max_deviation_to_radius"], 3)),
         ("leader samples inside the FLO", lambda s, k: str(leader_in_flo(m[k]))),
+        ("control periods without an admissible candidate",
+         lambda s, k: str(int((~np.isfinite(m[k].run.leader_plan_values)).sum()))),
         ("planner solve time median / p95, ms",
          lambda s, k: f"{s['solve_ms']['median']:.1f} / {s['solve_ms']['p95']:.1f}"),
         ("simulated / wall time, s", lambda s, k: f"{s['simulated_s']:.1f} / {s['wall_s']:.1f}"),
