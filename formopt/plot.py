@@ -145,7 +145,8 @@ def map_image(grid: OccupancyGrid, flo_blocked: np.ndarray | None = None) -> np.
     return img
 
 
-def _draw_map(ax: Axes, grid: OccupancyGrid, flo_blocked: np.ndarray | None) -> None:
+def _draw_map(ax: Axes, grid: OccupancyGrid, flo_blocked: np.ndarray | None) -> list[Patch]:
+    """Draw the map image; return the legend handles of what it shows."""
     ax.imshow(map_image(grid, flo_blocked), origin="lower", extent=grid.extent,
               interpolation="nearest", zorder=0)
     handles = [Patch(facecolor=OCCUPIED_RGB, label="obstacle (O)")]
@@ -153,15 +154,13 @@ def _draw_map(ax: Axes, grid: OccupancyGrid, flo_blocked: np.ndarray | None) -> 
         handles.append(Patch(facecolor=FLO_RGB, edgecolor="0.6", label="FLO"))
     if grid.unknown.any():
         handles.append(Patch(facecolor=UNKNOWN_RGB, label="unknown"))
-    ax._formopt_map_handles = handles  # type: ignore[attr-defined]
+    return handles
 
 
-def _legend(ax: Axes, extra: Sequence | None = None) -> None:
-    handles = list(getattr(ax, "_formopt_map_handles", []))
+def _legend(ax: Axes, map_handles: Sequence) -> None:
+    handles = list(map_handles)
     lines, _ = ax.get_legend_handles_labels()
     handles.extend(lines)
-    if extra:
-        handles.extend(extra)
     if handles:
         ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
 
@@ -205,12 +204,12 @@ def plot_map(grid: OccupancyGrid, ax: Axes | None = None, *, title: str | None =
              start: Sequence[float] | None = None, goal: Sequence[float] | None = None) -> Figure:
     """The occupancy grid (paper Fig. 4): obstacles black, unknown grey."""
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    _draw_map(ax, grid, None)
+    handles = _draw_map(ax, grid, None)
     if start is not None:
         ax.plot([start[0]], [start[1]], "o", color="tab:red", ms=7, label="leader start")
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
-    _legend(ax)
+    _legend(ax, handles)
     return fig
 
 
@@ -219,12 +218,12 @@ def plot_flo(grid: OccupancyGrid, flo_blocked: np.ndarray, ax: Axes | None = Non
              start: Sequence[float] | None = None, goal: Sequence[float] | None = None) -> Figure:
     """The map with the FLO overlaid (paper Fig. 6): where the leader must not be."""
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
     if start is not None:
         ax.plot([start[0]], [start[1]], "o", color="tab:red", ms=7, label="leader start")
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
-    _legend(ax)
+    _legend(ax, handles)
     return fig
 
 
@@ -234,11 +233,11 @@ def plot_navfn(grid: OccupancyGrid, nf_values: np.ndarray, ax: Axes | None = Non
                title: str | None = "navigation function level curves") -> Figure:
     """Level curves of a navigation function in metres; ``inf`` (unreachable) is masked."""
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
     _draw_contours(ax, grid, nf_values, levels, colorbar)
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
-    _legend(ax)
+    _legend(ax, handles)
     return fig
 
 
@@ -248,14 +247,14 @@ def plot_flo_nf_path(grid: OccupancyGrid, flo_blocked: np.ndarray, nf_values: np
                      title: str | None = "FLO, navigation function and leader path") -> Figure:
     """Paper Fig. 8: the FLO, the NF level curves and the leader's trajectory."""
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
     _draw_contours(ax, grid, nf_values, levels, colorbar=True)
     path = _trajectories(leader_path)[:, 0, :]
     ax.plot(path[:, 0], path[:, 1], color="tab:red", lw=2.0, label="leader", zorder=5)
     ax.plot(path[:1, 0], path[:1, 1], "o", color="tab:red", ms=6, zorder=5)
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
-    _legend(ax)
+    _legend(ax, handles)
     return fig
 
 
@@ -404,12 +403,12 @@ def plot_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.
     d = None if offsets is None else np.asarray(offsets, dtype=float).reshape(n, 2)
     tt = None if t is None else np.asarray(t, dtype=float)
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
     marks = _circle_steps(pos[:, leader_index], tt, every_s, circles)
     _draw_robots(ax, pos, label, reach, d, leader_index, marks)
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
-    _legend(ax)
+    _legend(ax, handles)
     return fig
 
 
@@ -426,7 +425,7 @@ def plot_compare(grid: OccupancyGrid, flo_blocked: np.ndarray | None,
     if not paths_by_planner:
         raise FormoptError("paths_by_planner: expected at least one planner, got none")
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
     if nf_values is not None:
         _draw_contours(ax, grid, nf_values, levels, colorbar=False)
     styles = ("-", "--", "-.", ":")
@@ -436,7 +435,7 @@ def plot_compare(grid: OccupancyGrid, flo_blocked: np.ndarray | None,
                 label=str(name), zorder=5)
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, title)
-    _legend(ax)
+    _legend(ax, handles)
     return fig
 
 
