@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from formopt.dynamics import Disturbance, FormationLaw, LinearFormation, UnicycleFormation
-from formopt.exceptions import InfeasibleError
+from formopt.exceptions import InfeasibleError, ScenarioError
 from formopt.formation import Formation, Robot
 from formopt.monitors import ACCEL_TOLERANCE, UR_TOLERANCE_M, ObstacleDistance, deviations
 from formopt.robot import inflated_body_radii, point_state
@@ -312,7 +312,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
 
     kind = scenario.planner.kind if planner_kind is None else planner_kind
     if kind not in ("discrete", "continuous", "classic"):
-        raise InfeasibleError(f"planner: expected discrete, continuous or classic, got {kind!r}")
+        raise ScenarioError(f"planner: expected discrete, continuous or classic, got {kind!r}")
     wall0 = time.perf_counter()
     setup = prepare(scenario)
     cert = setup.certificate

@@ -121,6 +121,7 @@ def test_missing_scenario_exit_2(tmp_path, capsys):
     assert "no such scenario file" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_compare_reports_side_by_side(trap, tmp_path, capsys):
     pytest.importorskip("formopt.planner.continuous")
     out = tmp_path / "cmp"
