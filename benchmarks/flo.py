@@ -2,9 +2,10 @@
 
 Usage: ``python benchmarks/flo.py [--quick]``
 
-Maps: a 1000 x 1000 random map (0.05 m cells) and the ROS warehouse map
-(1674 x 1006, 0.03 m). Formation: the paper's triangle plus a fourth robot behind,
-4 discs with radii 0.2-0.5 m and offsets up to 3 m (``FORMATION`` below).
+Maps: a 1000 x 1000 random map (boxes, walls and scattered cells; at 0.05 m and at
+0.03 m cells) and the ROS warehouse map (1674 x 1006, 0.03 m). Formation: the paper's
+triangle plus a fourth robot behind, 4 discs with radii 0.2-0.5 m and offsets up to
+3 m (``FORMATION`` below).
 
 Baselines, each computing the same exact FLO (checked cell for cell):
 
@@ -103,7 +104,7 @@ def bench(name: str, grid: OccupancyGrid, repeat: int) -> None:
     results = {}
     for label, kern in (("a1 convolve2d, union kernel", [union]), ("a2 convolve2d, per robot", ks)):
         t, out = _best(
-            lambda kern=kern: _conv_flo(signal.convolve2d, padded, pad, shape, kern, box), 1
+            lambda kern=kern: _conv_flo(signal.convolve2d, padded, pad, shape, kern, box), 2
         )
         assert np.array_equal(out, ref_crop), f"{label} disagrees with formopt.flo"
         results[label] = t * scale
@@ -141,13 +142,19 @@ def bench_update(grid: OccupancyGrid, repeat: int) -> None:
     unk[r0 : r0 + n, c0 : c0 + n] = False
     new = grid.with_cells(occ, unk)
     rr, cc = np.mgrid[r0 : r0 + n, c0 : c0 + n]
-    t_inc, upd = _best(lambda: flo.update(new, rr.ravel(), cc.ravel()), max(repeat, 5))
-    t_full, full = _best(lambda: leader_obstacles(new, FORMATION), repeat)
+    rr, cc = rr.ravel(), cc.ravel()
+    # Interleaved, so both see the same machine load; best of each.
+    t_inc = t_full = np.inf
+    for _ in range(max(repeat, 3) * 3):
+        t, upd = _best(lambda: flo.update(new, rr, cc), 5)
+        t_inc = min(t_inc, t)
+        t, full = _best(lambda: leader_obstacles(new, FORMATION), 1)
+        t_full = min(t_full, t)
     assert np.array_equal(upd.blocked, full.blocked), "update differs from a recompute"
     print(f"\n== incremental update, {n} x {n} cells (1 m^2) changed on the warehouse ==")
     print(
         f"update {t_inc * 1e3:.2f} ms, full recompute {t_full * 1e3:.1f} ms: "
-        f"{t_full / t_inc:.0f}x faster (target >= 20x); equal to the recompute"
+        f"{t_full / t_inc:.1f}x faster (target >= 20x); equal to the recompute"
     )
 
 
@@ -165,7 +172,8 @@ def main() -> None:
     p.add_argument("--quick", action="store_true", help="one repetition each")
     args = p.parse_args()
     repeat = 1 if args.quick else 3
-    bench("random 1000 x 1000", random_map(np.random.default_rng(1)), repeat)
+    bench("random 1000 x 1000", random_map(np.random.default_rng(1), h=0.05), repeat)
+    bench("random 1000 x 1000", random_map(np.random.default_rng(1), h=0.03), repeat)
     warehouse = load_map(WAREHOUSE)
     bench("warehouse", warehouse, repeat)
     bench_update(warehouse, repeat)

@@ -20,6 +20,7 @@ table shared by all robots makes each span one comparison per cell.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -183,25 +184,29 @@ class Disc:
 
     def cell_spans(self, resolution_m: float) -> CellSpans:
         """Exact cell kernel of this disc on cells of side ``resolution_m`` (module doc)."""
-        h = float(resolution_m)
-        dx, dy = self.center
-        rho = self.radius + boundary_tolerance(h, self.center, self.radius)
-        reach = rho + h
-        r_lo = math.floor((dy - reach) / h) - 1
-        r_hi = math.ceil((dy + reach) / h) + 1
-        c_lo = math.floor((dx - reach) / h) - 1
-        c_hi = math.ceil((dx + reach) / h) + 1
-        drs = np.arange(r_lo, r_hi + 1)
-        dcs = np.arange(c_lo, c_hi + 1)
-        gy = np.maximum(0.0, np.abs(drs * h - dy) - h)
-        gx = np.maximum(0.0, np.abs(dcs * h - dx) - h)
-        inside = gy[:, None] ** 2 + gx[None, :] ** 2 <= rho * rho
-        nonempty = inside.any(axis=1)
-        inside = inside[nonempty]
-        # gx is convex in dc, so each row's members are contiguous: first and last suffice.
-        lo = dcs[np.argmax(inside, axis=1)]
-        hi = dcs[dcs.size - 1 - np.argmax(inside[:, ::-1], axis=1)]
-        return CellSpans(drs[nonempty], lo, hi)
+        return _disc_spans(self.center[0], self.center[1], self.radius, float(resolution_m))
+
+
+@functools.lru_cache(maxsize=256)
+def _disc_spans(dx: float, dy: float, radius: float, h: float) -> CellSpans:
+    """Kernel of a disc, memoised: planners recompute the FLO with the same discs."""
+    rho = radius + boundary_tolerance(h, (dx, dy), radius)
+    reach = rho + h
+    r_lo = math.floor((dy - reach) / h) - 1
+    r_hi = math.ceil((dy + reach) / h) + 1
+    c_lo = math.floor((dx - reach) / h) - 1
+    c_hi = math.ceil((dx + reach) / h) + 1
+    drs = np.arange(r_lo, r_hi + 1)
+    dcs = np.arange(c_lo, c_hi + 1)
+    gy = np.maximum(0.0, np.abs(drs * h - dy) - h)
+    gx = np.maximum(0.0, np.abs(dcs * h - dx) - h)
+    inside = gy[:, None] ** 2 + gx[None, :] ** 2 <= rho * rho
+    nonempty = inside.any(axis=1)
+    inside = inside[nonempty]
+    # gx is convex in dc, so each row's members are contiguous: first and last suffice.
+    lo = dcs[np.argmax(inside, axis=1)]
+    hi = dcs[dcs.size - 1 - np.argmax(inside[:, ::-1], axis=1)]
+    return CellSpans(drs[nonempty], lo, hi)
 
 
 def regions_from_certificate(cert: object) -> tuple[Disc, ...]:
