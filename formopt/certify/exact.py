@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
 
 from formopt.certify.certificate import Certificate
 from formopt.certify.dynamics import ErrorModel, error_model
@@ -36,8 +37,9 @@ ACCEL_ASSUMPTION = (
     "the leader's planned acceleration satisfies ||a_1|| <= leader_accel_max and each "
     "disturbance satisfies ||w_i(t)|| <= K_i for all t (any measurable signal)"
 )
-_TAIL_RTOL = 2e-4  # tail budget, a fifth of the default 0.1 % accuracy
-_STEP = 0.15       # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
+_TAIL_RTOL = 5e-5  # tail budget, a twentieth of the default 0.1 % accuracy
+_STEP = 0.1        # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
+_DOUBLE = 0.5      # double h once 2 h * (frequency left in the response) <= _DOUBLE * _STEP
 
 
 def _edge_blocks(formation: Formation, followers: tuple[int, ...]) -> list[np.ndarray]:
@@ -87,17 +89,80 @@ def cascade_lyapunov(formation: Formation, followers: tuple[int, ...]):
     return P, log_c, mu
 
 
+def _structure(formation: Formation, followers: tuple[int, ...]):
+    """Ancestor and path incidence of the followers (edges named by their child)."""
+    n, m = formation.n, len(followers)
+    pos = {i: q for q, i in enumerate(followers)}
+    anc = np.zeros((m, n))   # anc[q, j]: robot j is follower q or one of its ancestors
+    path = np.zeros((m, m))  # path[a, q]: edge q lies on follower a's path to the leader
+    for q, i in enumerate(followers):
+        j = i
+        while j != -1:
+            anc[q, j] = 1.0
+            j = formation.parent_indices[j]
+        for k in formation.path_to_leader(i):
+            path[q, pos[k]] = 1.0
+    return anc, path
+
+
+def _masked_logsumexp(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``log Σ_q mask[q, j] exp(values[q, j])`` per column, ``-inf`` for an empty mask."""
+    v = np.where(mask > 0, values, -np.inf)
+    top = v.max(axis=0)
+    safe = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        return safe + np.log(np.exp(v - safe).sum(axis=0))
+
+
+def _norm2_bound(M) -> float:
+    """``‖M‖₂ ≤ √(‖M‖₁ ‖M‖_∞)``, cheap and rigorous (dense or sparse ``M``)."""
+    absm = abs(M)
+    return math.sqrt(float(absm.sum(0).max()) * float(absm.sum(1).max()))
+
+
+class _Stepper:
+    """Exact one-step maps for a step ``h`` (tree-structured, stored sparse).
+
+    ``sup_exp`` bounds ``sup_{τ≤h} ‖e^{Aτ}‖``. :meth:`doubled` squares the maps exactly:
+    ``Φ(2h) = Φ(h)²``, ``Γ(2h) = Γ(h) + Φ(h)Γ(h)``.
+    """
+
+    def __init__(self, phi, gam, rows, a2_rows, h: float, sup_exp: float) -> None:
+        self.phi, self.gam, self.rows, self.a2_rows = phi, gam, rows, a2_rows
+        self.h, self.sup_exp = h, sup_exp
+        self.stacked = scipy.sparse.vstack([rows, a2_rows, rows @ gam]).tocsr()
+
+    @classmethod
+    def first(cls, A: np.ndarray, rows: np.ndarray, mask: np.ndarray, h: float) -> _Stepper:
+        phi = scipy.linalg.expm(A * h) * mask
+        gam = np.linalg.solve(A, phi - np.eye(len(A))) * mask
+        sp = scipy.sparse.csr_matrix
+        return cls(sp(phi), sp(gam), sp(rows), sp(rows @ A @ A), h,
+                   math.exp(_norm2_bound(A) * h))
+
+    def doubled(self) -> _Stepper:
+        sup = self.sup_exp * max(1.0, _norm2_bound(self.phi))
+        return _Stepper((self.phi @ self.phi).tocsr(), (self.gam + self.phi @ self.gam).tocsr(),
+                        self.rows, self.a2_rows, 2 * self.h, sup)
+
+
 def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _TAIL_RTOL,
              horizon_max_s: float | None = None, model: ErrorModel | None = None):
     """Bounds on the L1 norms of the impulse responses of every follower's ``y`` and ``v``.
+
+    The step starts at ``step / |fastest eigenvalue|`` and doubles once the response's
+    frequency content allows (the bounds hold for any step; the step only sets the gap).
+    Only the pairs (output, channel) with a nonzero response are tracked: channel ``j``
+    reaches robot ``i`` only if ``j`` is ``i`` or one of its ancestors.
 
     Returns
     -------
     dict
         ``lower`` and ``upper``: ``(2m, n)`` arrays (rows: ``y`` of each follower, then
-        ``v`` of each follower, feed-through excluded; columns: channels), ``dt``,
-        ``horizon``, ``tail`` (the tail part of ``upper``), ``switches`` (for the witness:
-        per y-row and channel, the interval indices where ``sign Δs`` changes, with signs).
+        ``v`` of each follower, feed-through excluded; columns: channels), ``dt`` (first
+        step), ``horizon``, ``tail`` (the tail part of ``upper``), ``switches`` (for the
+        witness: per y-row and channel, the interval start times where ``sign Δs``
+        changes, with the new signs).
     """
     model = model or error_model(formation)
     f = model.followers
@@ -105,48 +170,73 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     rows = np.concatenate([model.C[list(f)], model.C[[n + i for i in f]]])
     A, B = model.A, model.B
     omega = max(np.abs(np.linalg.eigvals(a)).max() for a in _edge_blocks(formation, f))
-    h = step / omega
-    big = scipy.linalg.expm(np.block([[A, np.eye(2 * m)], [np.zeros((2 * m, 4 * m))]]) * h)
-    Phi, Gam = big[: 2 * m, : 2 * m], big[: 2 * m, 2 * m:]
-    norm_a = float(np.linalg.norm(A, 2))
-    r3 = np.linalg.norm(rows @ np.linalg.matrix_power(A, 3), axis=1) * math.exp(norm_a * h)
-    stacked = np.concatenate([rows, rows @ A @ A, rows @ Gam])
+    anc, path = _structure(formation, f)
+    mask = np.kron(anc[:, list(f)], np.ones((2, 2)))  # e^{At} is tree-structured
+    a4_rows = np.linalg.norm(rows @ np.linalg.matrix_power(A, 4), axis=1)
+    row_path_s = scipy.sparse.csr_matrix(np.concatenate([path, np.eye(m)]))
     nr = rows.shape[0]
+    stepper = _Stepper.first(A, rows, mask, step / omega)
+    h0 = stepper.h
+    # the tracked pairs (row r, channel j): j is an ancestor-or-self of the row's robot
+    rel = np.concatenate([anc, anc]) > 0
+    ridx, cidx = np.nonzero(rel)
+    is_y = ridx < m
+    ny = int(is_y.sum())  # y pairs come first (row-major order)
+    a4 = a4_rows[ridx]
 
     P, log_c, mu = cascade_lyapunov(formation, f)
-    pos = {i: q for q, i in enumerate(f)}
-    anc = np.zeros((m, n))
-    path = np.zeros((m, m))
-    for q, i in enumerate(f):
-        j = i
-        while j != -1:
-            anc[q, j] = 1.0
-            j = formation.parent_indices[j]
-        for k in formation.path_to_leader(i):
-            path[q, pos[k]] = 1.0
     pinv = np.linalg.inv(P)
-    dual_y = (path * (pinv[:, 0, 0] * np.exp(-log_c))[None, :]) @ anc  # ‖c_i‖_*² restricted
+    log_dual_y_q = np.log(pinv[:, 0, 0]) - log_c
     kap = np.array([[formation.robots[i].kp, formation.robots[i].kd] for i in f])
     dual_v = np.einsum("qa,qab,qb->q", kap, pinv, kap)
+    path_sets = [np.nonzero(path[a])[0] for a in range(m)]
     if horizon_max_s is None:
         horizon_max_s = 4000.0 / mu
 
+    def evaluate(X: np.ndarray):
+        G = stepper.stacked @ X
+        g = G[:nr][ridx, cidx]
+        g2 = G[nr:2 * nr][ridx, cidx]
+        ds = G[2 * nr:][ridx, cidx]
+        blocks = (X.reshape(m, 2, n) ** 2).sum(axis=1)
+        pn = np.sqrt((row_path_s @ blocks)[ridx, cidx])
+        return g, g2, ds, pn
+
+    def tail_bounds(X: np.ndarray) -> np.ndarray:
+        Xb = X.reshape(m, 2, n)
+        qf = np.maximum(np.einsum("qan,qab,qbn->qn", Xb, P, Xb), 0.0)
+        with np.errstate(divide="ignore"):
+            log_x = log_c[:, None] + np.log(qf)
+        out = np.zeros((nr, n))
+        for a_row in range(m):
+            # restricted to path(a) ∩ subtree(j), a subtree-closed set of edges
+            q = path_sets[a_row]
+            sel = anc[q]
+            ld = _masked_logsumexp(np.broadcast_to(log_dual_y_q[q][:, None], sel.shape), sel)
+            lx = _masked_logsumexp(log_x[q], sel)
+            with np.errstate(over="ignore"):
+                out[a_row] = np.exp(0.5 * (ld + lx)) / mu
+        out[m:] = np.sqrt(dual_v[:, None] * qf) * anc / mu
+        return out
+
     X = B.copy()
-    g_prev, g2_prev, ds_prev = np.split(stacked @ X, 3)
-    xn_prev = np.linalg.norm(X, axis=0)
-    lower = np.zeros((nr, n))
-    upper = np.zeros((nr, n))
-    prev_sign = np.zeros((m, n))
-    switches: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-    weights = model.bounds[None, :]
-    k = 0
-    check_every = max(1, int(round(1.0 / (mu * h))))
+    g_prev, g2_prev, ds_prev, pn_prev = evaluate(X)
+    lower = np.zeros(len(ridx))
+    upper = np.zeros(len(ridx))
+    gmax = np.abs(g_prev)
+    prev_sign = np.zeros(ny)
+    switches: list[tuple[float, np.ndarray, np.ndarray]] = []
+    weights = model.bounds[cidx]
+    t, k, next_check, doublings = 0.0, 0, 1.0 / mu, 0
     tail = np.zeros((nr, n))
     while True:
-        X = Phi @ X
-        g, g2, ds = np.split(stacked @ X, 3)
-        # interval k = [t_k, t_k + h]: endpoints g_prev, g; exact integral ds_prev
-        m2 = np.abs(g2_prev) + h * r3[:, None] * xn_prev[None, :]
+        h = stepper.h
+        X = stepper.phi @ X
+        g, g2, ds_next, pn = evaluate(X)
+        # interval [t, t + h]: endpoints g_prev, g; exact integral ds_prev;
+        # sup|g''| <= max of the endpoint values + h²/8 sup|g⁗| (interpolation error)
+        m2 = (np.maximum(np.abs(g2_prev), np.abs(g2))
+              + (h * h / 8.0 * stepper.sup_exp) * a4 * pn_prev)
         a, b = g_prev, g
         same = a * b > 0
         absa, absb = np.abs(a), np.abs(b)
@@ -158,44 +248,61 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
         ads = np.abs(ds_prev)
         lower += ads
         upper += np.where(certified, ads, np.maximum(ads, lin + h**3 * m2 / 12.0))
-        sgn = np.sign(ds_prev[:m])
+        sgn = np.sign(ds_prev[:ny])
         changed = (sgn != 0) & (sgn != prev_sign)
         if changed.any():
-            ii, jj = np.nonzero(changed)
-            switches.append((k, ii, jj, sgn[ii, jj]))
-            prev_sign[ii, jj] = sgn[ii, jj]
-        g_prev, g2_prev, ds_prev = g, g2, ds
-        xn_prev = np.linalg.norm(X, axis=0)
+            idx = np.nonzero(changed)[0]
+            switches.append((t, idx, sgn[idx]))
+            prev_sign[idx] = sgn[idx]
+        np.maximum(gmax, np.abs(g), out=gmax)
+        g_prev, g2_prev, ds_prev, pn_prev = g, g2, ds_next, pn
+        t += h
         k += 1
-        if k % check_every == 0:
-            t = k * h
-            # quadratic forms x_qᵀ P_q x_q per follower block and channel
-            Xb = X.reshape(m, 2, n)
-            qf = np.einsum("qan,qab,qbn->qn", Xb, P, Xb)
-            with np.errstate(over="ignore"):
-                xv_y = path @ (anc * np.exp(log_c)[:, None] * qf)
-                tail[:m] = np.sqrt(dual_y * xv_y) / mu
-                tail[m:] = np.sqrt(dual_v[:, None] * qf) * anc / mu
-            ok = (tail * weights).sum(1) <= tail_rtol * (lower * weights).sum(1)
-            if ok.all():
-                break
-            if t > horizon_max_s or not np.isfinite(tail).all():
+        if k % 32 == 0 and 2 * h <= 64 * h0:
+            # frequency content left: |g''| / max|g| ~ ω²; double h while (2h)ω stays small
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio = np.where(gmax > 0, m2 / gmax, 0.0)
+            if 2 * h * math.sqrt(float(ratio.max())) <= _DOUBLE * step:
+                stepper = stepper.doubled()
+                doublings += 1
+                _, g2_prev, ds_prev, _ = evaluate(X)
+        if t >= next_check:
+            next_check += 1.0 / mu
+            tail = tail_bounds(X)
+            if np.isfinite(tail).all():
+                tail_pairs = tail[ridx, cidx] * weights
+                lo = np.bincount(ridx, lower * weights, minlength=nr)
+                tl = np.bincount(ridx, tail_pairs, minlength=nr)
+                if np.all(tl <= tail_rtol * lo):
+                    break
+            if t > horizon_max_s:
                 raise CertificationError(
                     f"exact: the response tail did not become negligible within {t:.0f} s"
                 )
-    return {"lower": lower, "upper": upper + tail, "tail": tail, "dt": h,
-            "horizon": k * h, "switches": switches, "steps": k}
+    lower_full = np.zeros((nr, n))
+    upper_full = np.zeros((nr, n))
+    lower_full[ridx, cidx] = lower
+    upper_full[ridx, cidx] = upper
+    # switches as (row, channel) pairs
+    sw = [(t0, ridx[idx], cidx[idx], s) for t0, idx, s in switches]
+    return {"lower": lower_full, "upper": upper_full + tail, "tail": tail, "dt": h0,
+            "horizon": t, "switches": sw, "steps": k, "doublings": doublings}
 
 
 def _witness(formation: Formation, res: dict) -> dict:
-    """Run-length bang-bang witness per follower, in forward time from perfect formation."""
+    """Run-length bang-bang witness per follower, in forward time from perfect formation.
+
+    The response interval ``[t_a, t_b]`` of channel ``j`` is driven by the disturbance
+    on ``[T - t_b, T - t_a]`` (convolution), ``T`` the horizon; the witness deviation at
+    time ``T`` in ``direction`` is the certificate's ``lower_bound``.
+    """
     f = [i for i in range(formation.n) if formation.parent_indices[i] != -1]
     names = formation.names
-    per_pair: dict[tuple[int, int], list[tuple[int, float]]] = {}
-    for k, ii, jj, ss in res["switches"]:
+    per_pair: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for t0, ii, jj, ss in res["switches"]:
         for a, j, s in zip(ii.tolist(), jj.tolist(), ss.tolist(), strict=True):
-            per_pair.setdefault((a, j), []).append((k, s))
-    h, steps = res["dt"], res["steps"]
+            per_pair.setdefault((a, j), []).append((t0, s))
+    T = res["horizon"]
     bounds = error_model(formation).bounds
     out = {}
     for a, i in enumerate(f):
@@ -204,16 +311,14 @@ def _witness(formation: Formation, res: dict) -> dict:
             sw = per_pair.get((a, j))
             if not sw or bounds[j] == 0:
                 continue
-            # interval k of the response is applied at forward time T - (k+1) h ... T - k h
             segs = []
-            for idx, (k, s) in enumerate(sw):
-                k_end = sw[idx + 1][0] if idx + 1 < len(sw) else steps
-                segs.append([(steps - k_end) * h, (steps - k) * h, s])
+            for idx, (t0, s) in enumerate(sw):
+                t1 = sw[idx + 1][0] if idx + 1 < len(sw) else T
+                segs.append([T - t1, T - t0, s])
             segs.sort()
-            chans.append({"robot": names[j], "bound": float(bounds[j]),
-                          "segments": segs})
+            chans.append({"robot": names[j], "bound": float(bounds[j]), "segments": segs})
         out[names[i]] = {"direction": [1.0, 0.0], "channels": chans}
-    return {"horizon_s": steps * h, "dt_s": h, "robots": out}
+    return {"horizon_s": T, "robots": out}
 
 
 def certify_exact(formation: Formation, *, rtol: float = 1e-3) -> Certificate:
