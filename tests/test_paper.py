@@ -83,6 +83,18 @@ def produced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, str]:
     return out, rc, text
 
 
+@pytest.fixture(scope="module")
+def reproduction(produced: tuple[Path, int, str]):
+    """The reproduction the command computed, read back through its own inputs.
+
+    Recomputed from the command's ``inputs/`` rather than captured, so the checks also
+    cover the files a user reruns.
+    """
+    from formopt.scenario import load_scenario
+
+    return paper.reproduce(load_scenario(produced[0] / "inputs" / "paper.toml"))
+
+
 def test_paper_command_writes_everything(produced: tuple[Path, int, str]) -> None:
     out, rc, text = produced
     assert rc == 0
@@ -138,14 +150,18 @@ def test_paper_out_must_be_a_directory(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 @pytest.mark.slow
-def test_paper_force_overwrites_and_plain_rerun_replaces_own_files(tmp_path: Path) -> None:
+def test_paper_force_overwrites_and_plain_rerun_replaces_own_files(
+        produced: tuple[Path, int, str], tmp_path: Path) -> None:
+    import shutil
+
     out = tmp_path / "out"
-    assert _run("--out", str(out))[0] == 0
+    shutil.copytree(produced[0], out)           # the manifest travels with the files
     # formopt's own unchanged files may be replaced without --force (the manifest)...
     assert _run("--out", str(out))[0] == 0
     # ...a user's edit needs --force, which regenerates the file.
     (out / FIGURES["flo"]).write_bytes(b"user file")
     assert _run("--out", str(out))[0] == 2
+    assert (out / FIGURES["flo"]).read_bytes() == b"user file"
     assert _run("--out", str(out), "--force")[0] == 0
     with Image.open(out / FIGURES["flo"]) as im:
         assert im.format == "PNG"
@@ -164,12 +180,9 @@ def _verification_module():
     return module
 
 
-def test_reproduction_passes_independent_checks() -> None:
-    from formopt.scenario import load_scenario
-
-    run_checks = _verification_module().run_checks
-    repro = paper.reproduce(load_scenario(EXAMPLES / "paper.toml"))
-    checks = run_checks(repro, samples=500)
+@pytest.mark.slow
+def test_reproduction_passes_independent_checks(reproduction) -> None:
+    checks = _verification_module().run_checks(reproduction, samples=500)
     failed = [f"{c.name}: {c.detail}" for c in checks if not c.passed]
     assert not failed
     assert len(checks) >= 30
