@@ -8,8 +8,9 @@ means that do not go through the code under test:
   matrices (√80 ≤ 9), and 9 · 1/24 = 3/8 in exact rational arithmetic;
 - the exact radius against the closed form ``K ∫|h| = K coth(π / (2√3))`` of the PD
   edge's impulse response (kp = kd = 1), and exact < paper;
-- FLO ⊇ O, the FLO's soundness at sampled free leader positions (brute-force disc
-  versus obstacle squares), the double passage and the single slot;
+- start and goal outside both FLOs and connected; FLO ⊇ O; the FLO's soundness at
+  sampled free leader positions (brute-force disc versus obstacle squares); the double
+  passage, the single slot and the NF ridge;
 - the runs: the leader never in the FLO, every body clear of every obstacle square and
   of the map's outside (brute-force geometry), every follower inside its region.
 
@@ -182,6 +183,12 @@ def run_checks(repro: Any, *, samples: int = 2000, seed: int = 0) -> list[Check]
                         f"{max(ex):.4f} < {min(followers):.4f} "
                         f"(ratio {max(ex) / min(followers):.3f})"))
     for m in (mp, me):
+        ends = np.array([repro.scenario.start, repro.scenario.goal])
+        free = m.flo.is_free(ends)
+        checks.append(Check(f"{m.method}: start and goal outside the FLO, connected",
+                            bool(free.all() and m.nf.reachable(ends).all()),
+                            f"free {free.tolist()}, NF(start) = "
+                            f"{float(m.nf.value(ends[0])):.3f} m"))
         missing = int((grid.occupied & ~m.flo.blocked).sum())
         checks.append(Check(f"{m.method}: FLO ⊇ O", missing == 0,
                             f"{missing} occupied cells not in the FLO"))
