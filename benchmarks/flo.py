@@ -44,12 +44,17 @@ FORMATION = (
 CROP = 96
 
 
+# The machine is shared: CPU time of this (single-threaded) process is far less
+# sensitive to other jobs than wall time. ``--wall`` switches to wall-clock time.
+_CLOCK = time.process_time
+
+
 def _best(fn, repeat: int) -> tuple[float, object]:
     best, out = np.inf, None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = _CLOCK()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, _CLOCK() - t0)
     return best, out
 
 
@@ -170,7 +175,12 @@ def random_map(rng: np.random.Generator, n: int = 1000, h: float = 0.05) -> Occu
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="one repetition each")
+    p.add_argument("--wall", action="store_true", help="time wall clock, not process CPU time")
     args = p.parse_args()
+    global _CLOCK
+    if args.wall:
+        _CLOCK = time.perf_counter
+    print(f"clock: {'wall (perf_counter)' if args.wall else 'process CPU time (process_time)'}")
     repeat = 1 if args.quick else 3
     bench("random 1000 x 1000", random_map(np.random.default_rng(1), h=0.05), repeat)
     bench("random 1000 x 1000", random_map(np.random.default_rng(1), h=0.03), repeat)

@@ -345,23 +345,25 @@ def _blocked_bits(
     acc |= row_mask[:, None]
     win = acc[:, vb0:vb1]
     n = vb1 - vb0
-    for k in kernels:
-        for j, d, c, step, length in k._lookups:
-            t = tables[j]
-            r0, c0 = d - base_row, vb0 + c
-            if length == 1:
-                win |= t[r0 : r0 + words, c0 : c0 + n]
-                continue
-            # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
-            s0, s1 = t.strides
-            run = np.ndarray(
-                (length, words, n),
-                dtype=t.dtype,
-                buffer=t,
-                offset=r0 * s0 + c0 * s1,
-                strides=(s0 + step * s1, s0, s1),
-            )
-            win |= np.bitwise_or.reduce(run, axis=0)
+    tmp = np.empty((words, n), dtype=np.uint64)  # reused: big fresh arrays page-fault
+    # Level by level, so the one table being read stays in cache.
+    for j, d, c, step, length in sorted(g for k in kernels for g in k._lookups):
+        t = tables[j]
+        r0, c0 = d - base_row, vb0 + c
+        if length == 1:
+            win |= t[r0 : r0 + words, c0 : c0 + n]
+            continue
+        # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
+        s0, s1 = t.strides
+        run = np.ndarray(
+            (length, words, n),
+            dtype=t.dtype,
+            buffer=t,
+            offset=r0 * s0 + c0 * s1,
+            strides=(s0 + step * s1, s0, s1),
+        )
+        np.bitwise_or.reduce(run, axis=0, out=tmp)
+        win |= tmp
     return _unpack_rows_strided(acc)[:rows]
 
 
