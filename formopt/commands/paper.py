@@ -107,7 +107,8 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
 
     for method, key in (("paper", "trajectories"), ("exact", "trajectories_exact")):
         r = m[method].run
-        fig = plot.plot_run(grid, m[method].flo.blocked, r.positions, r.names, r.radius,
+        # Over O alone, as the paper draws it: the FLO is the leader's, not the followers'.
+        fig = plot.plot_run(grid, None, r.positions, r.names, r.radius,
                             r.body_radius, offsets=r.offsets_from_leader,
                             leader_index=r.leader_index, goal=GOAL, circles=14,
                             title=f"trajectories and regions, {LABEL[method]}")
