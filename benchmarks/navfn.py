@@ -13,6 +13,11 @@ and directed (8 directions); the faster one is the baseline. The octile NF must 
 the baseline's distances (checked), and we time ``navigation_function`` as a user
 calls it (validation, the computation, conversion to metres).
 
+Timing is process CPU time (``time.process_time``), best of the repeats: the machine is
+shared, and wall time there mostly measures the neighbours. The octile NF is timed with
+the optional numba kernel (when numba is installed; loaded and, the first time, compiled
+before timing — that one-off cost is printed) and with the numpy loop alone.
+
 Incremental: on the warehouse, a 1 m x 1 m patch (34 x 34 cells) becomes occupied, then
 free again, at several places; ``NavigationFunction.update`` against a full recompute,
 results compared bit for bit.
@@ -29,8 +34,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+import formopt.navfn as navfn_module
 from formopt.grid import load_map
-from formopt.navfn import navigation_function
+from formopt.navfn import navigation_function, warm_up
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 MAPS = {
@@ -43,9 +49,9 @@ MAPS = {
 def _best(fn, repeat: int):
     best, out = math.inf, None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best, out
 
 
@@ -87,11 +93,21 @@ def _goals(free: np.ndarray, k: int, seed: int = 0) -> list[int]:
     return [int(c) for c in rng.choice(cells, k, replace=False)]
 
 
+def _numpy_only(fn):
+    saved = navfn_module._USE_NUMBA
+    navfn_module._USE_NUMBA = False
+    try:
+        return fn()
+    finally:
+        navfn_module._USE_NUMBA = saved
+
+
 def bench_full(name: str, path: Path, goals: int, repeat: int) -> None:
     grid = load_map(path)
     free = ~grid.occupied
     h = grid.resolution_m
-    ratios, eratios = [], []
+    compiled = navfn_module._compiled() is not None
+    ratios, np_ratios, eratios = [], [], []
     for g in _goals(free, goals):
         r, c = divmod(g, grid.cols)
         goal_xy = grid.cell_center(r, c)
@@ -99,20 +115,27 @@ def bench_full(name: str, path: Path, goals: int, repeat: int) -> None:
         t_dir, _ = _best(lambda g=g: scipy_octile(free, g, True), repeat)
         t_base = min(t_und, t_dir)
         t_ours, nf = _best(lambda xy=goal_xy: navigation_function(grid, xy), repeat)
+        t_np, nf_np = _best(
+            lambda xy=goal_xy: _numpy_only(lambda: navigation_function(grid, xy)), repeat
+        )
         t_fmm, _ = _best(
             lambda xy=goal_xy: navigation_function(grid, xy, metric="euclidean"), repeat
         )
         fin = np.isfinite(ref)
         assert np.array_equal(fin, np.isfinite(nf.values))
+        assert np.array_equal(nf.values, nf_np.values)
         err = float(np.max(np.abs(nf.values[fin] / h - ref[fin])))
         ratios.append(t_ours / t_base)
+        np_ratios.append(t_np / t_base)
         eratios.append(t_fmm / t_base)
         print(f"{name:14s} goal {r:4d},{c:4d}  scipy {t_base:6.3f} s (undirected "
-              f"{t_und:.3f}, directed {t_dir:.3f})  octile {t_ours:6.3f} s  "
-              f"ratio {t_ours / t_base:5.2f}  | euclidean {t_fmm:6.3f} s "
+              f"{t_und:.3f}, directed {t_dir:.3f})  octile {t_ours:6.3f} s "
+              f"({'numba' if compiled else 'numpy'}) ratio {t_ours / t_base:5.2f}, numpy "
+              f"loop {t_np:6.3f} s ratio {t_np / t_base:5.2f}  | euclidean {t_fmm:6.3f} s "
               f"({t_fmm / t_base:4.2f}x)  max |octile - scipy| {err:.1e} cells")
     print(f"{name:14s} octile / scipy: median {np.median(ratios):.2f}, worst "
-          f"{max(ratios):.2f} (target <= 1.0); euclidean / scipy median "
+          f"{max(ratios):.2f}; numpy loop alone: median {np.median(np_ratios):.2f}, worst "
+          f"{max(np_ratios):.2f} (target <= 1.0); euclidean / scipy median "
           f"{np.median(eratios):.2f}")
 
 
@@ -158,6 +181,11 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="one goal, one repeat")
     args = parser.parse_args()
     goals, repeat = (1, 1) if args.quick else (3, 3)
+    t0 = time.perf_counter()
+    warm_up()
+    kernel = "numba kernel" if navfn_module._compiled() is not None else "numpy loop only"
+    print(f"octile NF: {kernel}; load/compile before timing {time.perf_counter() - t0:.2f} s"
+          " wall (once)")
     for name, path in MAPS.items():
         bench_full(name, path, goals, repeat)
     bench_update(MAPS["warehouse"], 2 if args.quick else 5, repeat)

@@ -21,14 +21,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cache, cached_property
 
 import numpy as np
 
 from formopt.exceptions import InfeasibleError, MapError
 from formopt.grid import OccupancyGrid
 
-__all__ = ["NavigationFunction", "navigation_function", "octile_distance", "METRICS"]
+__all__ = ["NavigationFunction", "navigation_function", "octile_distance", "warm_up", "METRICS"]
 
 METRICS = ("octile", "euclidean")
 
@@ -67,14 +67,42 @@ def _allow_bits(padded_free: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> 
     return bits
 
 
+# None: use the compiled kernel when numba imports; False: always the numpy loop.
+_USE_NUMBA: bool | None = None
+
+
+@cache
+def _compiled():
+    """The numba kernel, or None when numba is not installed."""
+    try:
+        from formopt._octile_numba import SHIFT, dial
+    except ImportError:
+        return None
+    if 1 << SHIFT != _SCALE:  # pragma: no cover - a guard on the shared constant
+        raise RuntimeError("navfn: kernel step differs from _SCALE")
+    return dial
+
+
+def warm_up() -> None:
+    """Import and compile the optional kernel now (so later timings exclude it)."""
+    octile_distance(np.ones((2, 2), dtype=bool), (0, 0))
+
+
 def _bucket_dijkstra(dist: np.ndarray, allow: np.ndarray, front: np.ndarray, width: int) -> None:
     """Shortest paths in place from the tentative values ``dist[front]``.
 
     Every entry below ``min + one straight step`` is final (no edge is shorter), so a
-    whole bucket is settled and relaxed at once, with numpy over its 8 moves.
+    whole bucket is settled and relaxed at once: by the compiled kernel of
+    :mod:`formopt._octile_numba` when numba is installed, else here with numpy over the
+    bucket's 8 moves. Both compute the same integers.
     """
     off, wts, _ = _offsets(width)
     front = np.unique(front)
+    kernel = _compiled() if _USE_NUMBA is not False else None
+    if kernel is not None:
+        seeds = front[np.argsort(dist[front], kind="stable")]
+        kernel(dist, allow, seeds.astype(np.int64), off, wts)
+        return
     fval = dist[front]
     stamp = np.empty(dist.shape, dtype=np.int64)
     count = np.arange(dist.size)

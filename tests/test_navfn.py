@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import formopt.navfn as navfn_module
 from formopt.cli import main
 from formopt.exceptions import InfeasibleError, MapError
 from formopt.grid import OccupancyGrid, load_map
@@ -59,6 +60,16 @@ def test_open_3x3_in_metres():
     np.testing.assert_allclose(nf.values, expected, rtol=0, atol=2.0**-37)
 
 
+def test_kernels_agree_on_a_real_map(monkeypatch):
+    if navfn_module._compiled() is None:
+        pytest.skip("numba not installed")
+    grid = load_map(MAI / "gppc/AcrosstheCape.map")
+    free = ~grid.occupied
+    fast = octile_distance(free, (300, 400))
+    monkeypatch.setattr(navfn_module, "_USE_NUMBA", False)
+    np.testing.assert_array_equal(fast, octile_distance(free, (300, 400)))
+
+
 def test_no_corner_cutting():
     occ = np.array([[0, 1], [1, 0]], bool)  # free cells touch only at a corner
     d = octile_distance(~occ, (0, 0))
@@ -92,8 +103,18 @@ def test_unreachable_is_inf_and_unknown_counts_as_free():
     assert not nf.reachable(np.array([[4.5, 1.5]]))[0] and nf.reachable(np.array([1.5, 1.5]))
 
 
+@pytest.fixture(params=["numpy", "compiled"])
+def kernel(request, monkeypatch):
+    """Run with the numpy loop, and with the optional numba kernel when installed."""
+    if request.param == "numpy":
+        monkeypatch.setattr(navfn_module, "_USE_NUMBA", False)
+    elif navfn_module._compiled() is None:
+        pytest.skip("numba not installed")
+    return request.param
+
+
 @pytest.mark.parametrize("seed", range(40))
-def test_matches_independent_dijkstra(seed):
+def test_matches_independent_dijkstra(seed, kernel):
     rng = np.random.default_rng(seed)
     rows, cols = rng.integers(1, 18, 2)
     free = rng.random((rows, cols)) > rng.random() * 0.5
@@ -374,7 +395,7 @@ def test_casadi_bspline_from_interpolant_data(room_nf):
 
 # --- incremental update ------------------------------------------------------------------
 @pytest.mark.parametrize("seed", range(25))
-def test_update_equals_recompute_random(seed):
+def test_update_equals_recompute_random(seed, kernel):
     rng = np.random.default_rng(100 + seed)
     rows, cols = rng.integers(2, 16, 2)
     grid = OccupancyGrid(rng.random((rows, cols)) < 0.25, 1.0)
@@ -393,7 +414,7 @@ def test_update_equals_recompute_random(seed):
         np.testing.assert_array_equal(nf.values, full.values)  # bit for bit
 
 
-def test_update_on_a_real_map_equals_recompute():
+def test_update_on_a_real_map_equals_recompute(kernel):
     grid = load_map(MAI / "maze512-32-9.map")
     nf = navigation_function(grid, (100.5, 100.5))
     free = nf.free.copy()

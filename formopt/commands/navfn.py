@@ -17,10 +17,10 @@ def run(args: argparse.Namespace) -> int:
     """Compute the NF (over the FLO's free cells with ``--formation``), report, write it.
 
     ``compute_s`` times :func:`formopt.navfn.navigation_function` alone: no file
-    reading, no certification or FLO, no imports.
+    reading, no certification or FLO, no imports or JIT compilation.
     """
     from formopt.grid import load_map
-    from formopt.navfn import navigation_function
+    from formopt.navfn import navigation_function, warm_up
 
     out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
     grid = load_map(args.map, args.resolution)
@@ -45,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
                 )
     if args.metric == "euclidean":
         import skfmm  # noqa: F401 -- imported here so compute_s excludes it
+    else:
+        warm_up()  # loads (or compiles, once) the optional numba kernel: not computation
     from scipy import ndimage  # noqa: F401 -- likewise
 
     t0 = time.perf_counter()
