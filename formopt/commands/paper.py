@@ -47,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     out = output_dir(args.out, OUTPUT_NAMES, args.force)
+    sys.stderr.write("formopt paper: certifying, building FLOs and NFs, simulating 4 runs...\n")
     inputs = write_inputs(out / "inputs")
     scenario = load_scenario(inputs["scenario"])
     repro = reproduce(scenario, methods=METHODS, progress=sys.stderr.isatty())
