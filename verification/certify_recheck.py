@@ -1,0 +1,197 @@
+"""Independent re-checks of ``ellipsoid`` and ``exact`` certificates.
+
+* ``ellipsoid``: every stored ``(P, α)`` is converted to exact rationals and the matrix
+  inequality ``M(P, α) = [[AᵀP + PA + αP, Pb], [bᵀP, -α]] ≺ 0``, ``P ≻ 0`` and
+  ``bound² ≥ cᵀP⁻¹c`` are checked in exact arithmetic (:class:`fractions.Fraction`,
+  LDLᵀ pivots), sharing no code with :mod:`formopt.certify`.
+* ``exact``: each L1 norm ``‖g_ij‖₁`` is re-integrated by adaptive quadrature
+  (:func:`scipy.integrate.quad`) of ``g(t) = cᵀe^{At}b`` on the pair's own path chain,
+  built here from the formation (not from :mod:`formopt.certify.dynamics`), and must lie
+  in the certificate's ``[lower, upper]`` up to the quadrature's error estimate.
+
+Run ``python -m verification.certify_recheck`` for the three example formations.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+from formopt.certify import Certificate, certify
+from formopt.formation import Formation, load_formation
+
+__all__ = ["positive_definite", "recheck_ellipsoid", "pair_system", "l1_quad", "recheck_exact"]
+
+Matrix = list[list[Fraction]]
+
+
+def _frac(M) -> Matrix:
+    return [[Fraction(float(x)) for x in row] for row in M]
+
+
+def positive_definite(M: Matrix) -> bool:
+    """Exact test: a symmetric rational matrix is positive definite (all LDLᵀ pivots > 0)."""
+    n = len(M)
+    a = [row[:] for row in M]
+    for k in range(n):
+        if a[k][k] <= 0:
+            return False
+        for i in range(k + 1, n):
+            f = a[i][k] / a[k][k]
+            if f:
+                for j in range(k, n):
+                    a[i][j] -= f * a[k][j]
+    return True
+
+
+def _solve(M: Matrix, v: list[Fraction]) -> list[Fraction]:
+    n = len(M)
+    a = [M[i][:] + [v[i]] for i in range(n)]
+    for k in range(n):
+        piv = next(i for i in range(k, n) if a[i][k] != 0)
+        a[k], a[piv] = a[piv], a[k]
+        for i in range(n):
+            if i != k and a[i][k] != 0:
+                f = a[i][k] / a[k][k]
+                a[i] = [x - f * y for x, y in zip(a[i], a[k], strict=True)]
+    return [a[i][n] / a[i][i] for i in range(n)]
+
+
+def recheck_ellipsoid(cert: Certificate) -> list[dict]:
+    """Exact-arithmetic check of every ellipsoid of an ``ellipsoid`` certificate."""
+    out = []
+    for e in cert.data["ellipsoids"]:
+        A, P = _frac(e["A"]), _frac(e["P"])
+        b = [Fraction(float(x)) for x in e["b"]]
+        c = [Fraction(float(x)) for x in e["c"]]
+        alpha = Fraction(float(e["alpha"]))
+        n = len(A)
+        # P is stored from floats; symmetrise exactly (the inequality is for symmetric P)
+        P = [[(P[i][j] + P[j][i]) / 2 for j in range(n)] for i in range(n)]
+        Pb = [sum(P[i][k] * b[k] for k in range(n)) for i in range(n)]
+        neg_m = [[-(sum(A[k][i] * P[k][j] + P[i][k] * A[k][j] for k in range(n))
+                    + alpha * P[i][j]) for j in range(n)] + [-Pb[i]] for i in range(n)]
+        neg_m.append([-x for x in Pb] + [alpha])
+        pinv_c = _solve(P, c)
+        quad = sum(ci * xi for ci, xi in zip(c, pinv_c, strict=True))
+        bound = Fraction(float(e["bound_per_unit"]))
+        ok_p = positive_definite(P)
+        ok_m = positive_definite(neg_m)
+        ok_b = bound * bound >= quad
+        out.append({"robot": e["robot"], "output": e["output"], "channel": e["channel"],
+                    "P_pos_def": ok_p, "M_neg_def": ok_m, "bound_ok": ok_b,
+                    "ok": ok_p and ok_m and ok_b})
+    return out
+
+
+def pair_system(formation: Formation, i: int, j: int, output: str = "y"):
+    """``(A, b, c)`` of the chain of edges from channel ``j`` down to robot ``i`` (per axis).
+
+    Built directly from the control law ``ë_k = -kp_k e_k - kd_k ė_k + w_k - v_parent``
+    (independent of :mod:`formopt.certify.dynamics`). ``output`` is ``"y"`` (deviation of
+    ``i`` from its perfect position) or ``"v"`` (``i``'s acceleration, feed-through
+    excluded).
+    """
+    path = list(formation.path_to_leader(i))  # i, p(i), ..., child of the leader
+    lead = formation.leader_index
+    if j != lead:
+        path = path[: path.index(j) + 1]
+    chain = path[::-1]  # from the excited edge down to i
+    L = len(chain)
+    A = np.zeros((2 * L, 2 * L))
+    b = np.zeros(2 * L)
+    for s, k in enumerate(chain):
+        r = formation.robots[k]
+        A[2 * s, 2 * s + 1] = 1.0
+        A[2 * s + 1, 2 * s] = -r.kp
+        A[2 * s + 1, 2 * s + 1] = -r.kd
+        if s > 0:  # -v_parent = kp_p e_p + kd_p ė_p (the parent's own w is not this channel)
+            rp = formation.robots[chain[s - 1]]
+            A[2 * s + 1, 2 * s - 2] = rp.kp
+            A[2 * s + 1, 2 * s - 1] = rp.kd
+    if j == lead:
+        b[1] = -1.0  # the leader's channel enters the first edge through -v_1
+    else:
+        b[1] = 1.0   # w_j drives its own edge ...
+        if L > 1:
+            b[3] = -1.0  # ... and, through -v_j, the next one
+    c = np.zeros(2 * L)
+    if output == "y":
+        c[0::2] = 1.0
+    else:
+        ri = formation.robots[i]
+        c[-2:] = (-ri.kp, -ri.kd)
+    return A, b, c
+
+
+def l1_quad(A: np.ndarray, b: np.ndarray, c: np.ndarray, horizon: float,
+            piece: float) -> tuple[float, float]:
+    """``∫_0^horizon |cᵀe^{At}b| dt`` by adaptive quadrature on pieces; (value, error)."""
+    w, V = np.linalg.eig(A)
+    # Eigen-decomposition when well conditioned, else matrix exponentials (repeated poles).
+    if np.linalg.cond(V) < 1e6:
+        left = c @ V
+        right = np.linalg.solve(V, b)
+
+        def g(t: float) -> float:
+            return float(np.real(left @ (np.exp(w * t) * right)))
+    else:
+        def g(t: float) -> float:
+            return float(c @ scipy.linalg.expm(A * t) @ b)
+    total, err = 0.0, 0.0
+    t0 = 0.0
+    while t0 < horizon:
+        t1 = min(horizon, t0 + piece)
+        v, e = scipy.integrate.quad(lambda t: abs(g(t)), t0, t1, limit=200,
+                                    epsabs=1e-14, epsrel=1e-10)
+        total += v
+        err += e
+        t0 = t1
+    return total, err
+
+
+def recheck_exact(formation: Formation, cert: Certificate, *, extra_s: float = 20.0) -> list[dict]:
+    """Re-integrate every L1 norm of an ``exact`` certificate; each must lie in its bounds."""
+    out = []
+    horizon = float(cert.data["horizon_s"]) + extra_s
+    for name, per in cert.data["l1_bounds"].items():
+        i = formation.index(name)
+        for cname, (lo, up) in per.items():
+            j = formation.index(cname)
+            A, b, c = pair_system(formation, i, j, "y")
+            fastest = float(np.abs(np.linalg.eigvals(A)).max())
+            val, err = l1_quad(A, b, c, horizon, piece=1.0 / fastest)
+            ok = lo - err - 1e-12 <= val <= up + err + 1e-12
+            out.append({"robot": name, "channel": cname, "lower": lo, "quad": val,
+                        "upper": up, "quad_err": err, "ok": ok})
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Re-check the example formations; print one line per check, exit 1 on a failure."""
+    root = Path(__file__).resolve().parent.parent / "examples"
+    files = argv or [str(root / f) for f in ("paper_triangle.toml", "chain5.toml", "tree7.toml")]
+    failures = 0
+    for path in files:
+        formation = load_formation(path)
+        ell = recheck_ellipsoid(certify(formation, "ellipsoid"))
+        ex = recheck_exact(formation, certify(formation, "exact"))
+        bad = [r for r in ell + ex if not r["ok"]]
+        failures += len(bad)
+        worst = max((r["quad"] - r["upper"]) / r["upper"] for r in ex) if ex else math.nan
+        print(f"{Path(path).name}: ellipsoid {len(ell)} matrix inequalities exact-checked, "
+              f"exact {len(ex)} L1 norms re-integrated, max (quad - upper)/upper = "
+              f"{worst:.2e}, failures {len(bad)}")
+        for r in bad:
+            print(f"  FAIL {r}")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
