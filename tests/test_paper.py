@@ -206,3 +206,25 @@ def test_verification_references_on_small_cases() -> None:
     pts = np.array([[6.5, 4.5], [7.0, 7.0], [0.2, 9.0], [4.5, 4.5]])
     got = v.clearance_brute_force(occ, 1.0, (0.0, 0.0), pts)
     np.testing.assert_allclose(got, [1.5, np.hypot(2.0, 2.0), 0.2, 0.0])
+
+
+def test_paper_scenario_geometry_with_real_modules() -> None:
+    """Start/goal free in both FLOs; the double passage becomes one slot, wider if exact."""
+    from formopt.scenario import load_scenario
+
+    repro = paper.reproduce(load_scenario(EXAMPLES / "paper.toml"), simulate_runs=False)
+    grid = repro.scenario.grid
+    ends = np.array([paper.START, paper.GOAL])
+    for m in repro.methods.values():
+        assert m.flo.is_free(ends).all(), m.method
+        assert m.nf.reachable(ends).all(), m.method
+    wall = paper.free_intervals(~grid.occupied, grid, 5.4)
+    assert wall == ((3.4, 4.9), (5.1, 6.6))
+    slot_paper = repro.methods["paper"].slot()
+    slot_exact = repro.methods["exact"].slot()
+    assert len(slot_paper) == 1 and slot_paper[0][0] < 5.0 < slot_paper[0][1]
+    assert len(slot_exact) == 1 and slot_exact[0][0] < slot_paper[0][0]
+    assert slot_exact[0][1] > slot_paper[0][1]
+    for x in (8.0, 8.5, 9.0):
+        y = paper.ridge_y(repro.methods["paper"].nf.values, grid, x, (4.0, 6.0))
+        assert y is not None and abs(y - 5.0) <= 0.3, (x, y)
