@@ -12,10 +12,10 @@ i.e. the distance between the leader cell shifted by ``D_i`` and the obstacle ce
 at most ``rho_i`` (closed sets: touching is a collision). The FLO is the union over
 robots of the occupancy dilated by ``K_i`` (``docs/theory/flo.md`` has the argument).
 
-Each ``K_i`` is a union of row spans; a span ``[lo, hi]`` on row ``dr`` holds an
-obstacle for leader cell ``(a, b)`` iff the next obstacle at or right of column
-``b + lo`` in row ``a + dr`` is at most ``hi - lo`` columns away. One right-distance
-table shared by all robots makes each span one comparison per cell.
+Each ``K_i`` is a union of row spans (one column interval per row shift). The union
+of dilations is computed 64 leader cells per machine word: rows packed with a stride so
+that vertical moves are slices, a sparse table along the columns so that a span is the
+OR of two blocks, and runs of kernel rows OR-reduced through one strided view each.
 """
 
 from __future__ import annotations
@@ -240,21 +240,6 @@ def regions_from_certificate(cert: object) -> tuple[Disc, ...]:
 # --- the dilation -------------------------------------------------------------------
 
 
-def _right_distance(src: np.ndarray, cap: int) -> np.ndarray:
-    """Columns from each cell to the next True at or right of it in its row, capped at ``cap``.
-
-    Stored in the smallest unsigned type holding ``cap`` so the span tests stream few bytes.
-    """
-    rows, cols = src.shape
-    col = np.arange(cols, dtype=np.int32)
-    nxt = np.where(src, col, np.int32(cols + cap))
-    nxt = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]
-    dist = nxt - col
-    np.minimum(dist, cap, out=dist)
-    dtype = np.uint8 if cap <= np.iinfo(np.uint8).max else np.uint16 if cap <= 65535 else np.int32
-    return dist.astype(dtype)
-
-
 def _extent(kernels: Sequence[CellSpans]) -> tuple[int, int, int, int]:
     """``(dr_min, dr_max, dc_min, dc_max)`` over all kernels."""
     e = [k.extent for k in kernels]
@@ -292,7 +277,7 @@ def _blocked_bits(
 ) -> np.ndarray:
     """Blocked flags of the whole grid, 64 leader cells per machine word.
 
-    Same result as :func:`_blocked_box` over the whole grid. Rows are packed with a
+    Rows are packed with a
     stride (:func:`_pack_rows_strided`), so a kernel row ``dr`` is a slice of a table of
     pre-shifted word rows; a span ``[lo, hi]`` is the OR of two blocks of a sparse table
     ``T_j[c] = OR(src[c : c + 2^j])`` along the columns. Each kernel row costs two
@@ -389,50 +374,6 @@ def _blocked_window(
     unk = None if unknown is None else unknown[r0:r1, c0:c1]
     sub = _blocked_bits(occupied[r0:r1, c0:c1], unk, kernels)
     return sub[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0]
-
-
-def _blocked_box(
-    occupied: np.ndarray,
-    unknown: np.ndarray | None,
-    kernels: Sequence[CellSpans],
-    a0: int,
-    a1: int,
-    b0: int,
-    b1: int,
-) -> np.ndarray:
-    """Blocked flags of leader cells rows ``a0:a1``, cols ``b0:b1`` (outside the map = occupied).
-
-    The plain byte-wise form of the algorithm (one comparison per cell and kernel row
-    against a right-distance table); the tests check :func:`_blocked_bits` against it.
-    """
-    rows, cols = occupied.shape
-    out = np.ones((a1 - a0, b1 - b0), dtype=bool)
-    if a1 <= a0 or b1 <= b0:
-        return out
-    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
-    # Leader cells whose kernel stays on the map; the others see outside space: blocked.
-    va0, va1 = max(a0, -dr_min), min(a1, rows - dr_max)
-    vb0, vb1 = max(b0, -lo_min), min(b1, cols - hi_max)
-    if va1 <= va0 or vb1 <= vb0:
-        return out
-    s_r0, s_r1 = va0 + dr_min, va1 + dr_max
-    s_c0, s_c1 = vb0 + lo_min, vb1 + hi_max
-    w_max = max(int((k.hi - k.lo).max()) for k in kernels)
-    src = occupied[s_r0:s_r1, s_c0:s_c1]
-    if unknown is not None:
-        src = src | unknown[s_r0:s_r1, s_c0:s_c1]
-    dist = _right_distance(src, w_max + 1)
-    acc = np.zeros((va1 - va0, vb1 - vb0), dtype=bool)
-    tmp = np.empty_like(acc)
-    n_r, n_c = acc.shape
-    for k in kernels:
-        for d, lo, hi in zip(k.dr.tolist(), k.lo.tolist(), k.hi.tolist(), strict=True):
-            r = va0 + d - s_r0
-            c = vb0 + lo - s_c0
-            np.less_equal(dist[r : r + n_r, c : c + n_c], hi - lo, out=tmp)
-            np.logical_or(acc, tmp, out=acc)
-    out[va0 - a0 : va1 - a0, vb0 - b0 : vb1 - b0] = acc
-    return out
 
 
 def _check_regions(regions: Sequence[Region]) -> tuple[Region, ...]:

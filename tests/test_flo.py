@@ -18,6 +18,75 @@ from formopt.flo import (
 )
 from formopt.grid import OccupancyGrid
 
+# --- byte-wise reference of the dilation (independent of the packed code) ------------
+
+
+def _extent(kernels):
+    return (
+        min(int(k.dr.min()) for k in kernels),
+        max(int(k.dr.max()) for k in kernels),
+        min(int(k.lo.min()) for k in kernels),
+        max(int(k.hi.max()) for k in kernels),
+    )
+
+
+def _right_distance(src: np.ndarray, cap: int) -> np.ndarray:
+    """Columns from each cell to the next True at or right of it in its row, capped."""
+    rows, cols = src.shape
+    col = np.arange(cols, dtype=np.int32)
+    nxt = np.where(src, col, np.int32(cols + cap))
+    nxt = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]
+    dist = nxt - col
+    np.minimum(dist, cap, out=dist)
+    dtype = np.uint8 if cap <= np.iinfo(np.uint8).max else np.uint16 if cap <= 65535 else np.int32
+    return dist.astype(dtype)
+
+
+def _blocked_box(
+    occupied: np.ndarray,
+    unknown: np.ndarray | None,
+    kernels,
+    a0: int,
+    a1: int,
+    b0: int,
+    b1: int,
+) -> np.ndarray:
+    """Byte-wise reference for leader cells ``a0:a1, b0:b1`` (outside the map = occupied).
+
+    One comparison per cell and kernel row against a right-distance table: a span
+    ``[lo, hi]`` holds an obstacle iff the next obstacle at or right of ``b + lo`` is at
+    most ``hi - lo`` columns away. Shares nothing with the packed code but the kernels.
+    """
+    rows, cols = occupied.shape
+    out = np.ones((a1 - a0, b1 - b0), dtype=bool)
+    if a1 <= a0 or b1 <= b0:
+        return out
+    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
+    # Leader cells whose kernel stays on the map; the others see outside space: blocked.
+    va0, va1 = max(a0, -dr_min), min(a1, rows - dr_max)
+    vb0, vb1 = max(b0, -lo_min), min(b1, cols - hi_max)
+    if va1 <= va0 or vb1 <= vb0:
+        return out
+    s_r0, s_r1 = va0 + dr_min, va1 + dr_max
+    s_c0, s_c1 = vb0 + lo_min, vb1 + hi_max
+    w_max = max(int((k.hi - k.lo).max()) for k in kernels)
+    src = occupied[s_r0:s_r1, s_c0:s_c1]
+    if unknown is not None:
+        src = src | unknown[s_r0:s_r1, s_c0:s_c1]
+    dist = _right_distance(src, w_max + 1)
+    acc = np.zeros((va1 - va0, vb1 - vb0), dtype=bool)
+    tmp = np.empty_like(acc)
+    n_r, n_c = acc.shape
+    for k in kernels:
+        for d, lo, hi in zip(k.dr.tolist(), k.lo.tolist(), k.hi.tolist(), strict=True):
+            r = va0 + d - s_r0
+            c = vb0 + lo - s_c0
+            np.less_equal(dist[r : r + n_r, c : c + n_c], hi - lo, out=tmp)
+            np.logical_or(acc, tmp, out=acc)
+    out[va0 - a0 : va1 - a0, vb0 - b0 : vb1 - b0] = acc
+    return out
+
+
 # --- brute-force geometry (independent of the kernel formula) ------------------------
 
 
@@ -338,7 +407,7 @@ def test_outputs_are_frozen():
 
 @pytest.mark.parametrize("seed", range(4))
 def test_packed_path_equals_bytewise_on_multiword_maps(seed):
-    from formopt.flo import _blocked_bits, _blocked_box
+    from formopt.flo import _blocked_bits
 
     rng = np.random.default_rng(400 + seed)
     rows, cols = int(rng.integers(65, 300)), int(rng.integers(30, 200))
@@ -373,8 +442,6 @@ def test_regions_all_ahead_of_the_leader():
     occ = rng.random((150, 70)) < 0.02
     grid = OccupancyGrid(occ, 0.1, (0.0, 0.0))
     discs = [Disc((0.5, 3.0), 0.2), Disc((-0.4, 7.0), 0.3)]
-    from formopt.flo import _blocked_box
-
     ks = tuple(d.cell_spans(0.1) for d in discs)
     assert np.array_equal(
         leader_obstacles(grid, discs).blocked, _blocked_box(occ, None, ks, 0, 150, 0, 70)
