@@ -428,11 +428,13 @@ class NavigationFunction:
     def update(
         self, free_new: np.ndarray, changed_rows: np.ndarray, changed_cols: np.ndarray
     ) -> NavigationFunction:
-        """The NF over ``free_new``, which differs from ``free`` only at the given cells.
+        """The NF over ``free_new``, after the cells ``(changed_rows, changed_cols)`` changed.
 
         Octile: only the cells whose shortest path used a now-blocked cell, and those a
         freed cell can shorten, are recomputed; the result equals a recompute exactly.
-        Euclidean: recomputed (fast marching is global).
+        The cells where ``free_new`` differs from ``free`` are found by comparison too,
+        so a change missing from the list is still handled. Euclidean: recomputed (fast
+        marching is global).
         """
         free_new = np.asarray(free_new, dtype=bool)
         if free_new.shape != self.shape:
@@ -443,15 +445,13 @@ class NavigationFunction:
         if cr.shape != cc.shape:
             raise MapError(f"navfn update: expected as many rows as cols, got {cr.size} and "
                            f"{cc.size}")
-        diff = free_new != self.free
-        listed = np.zeros(self.shape, dtype=bool)
         ok = (cr >= 0) & (cr < self.shape[0]) & (cc >= 0) & (cc < self.shape[1])
         if not ok.all():
-            raise MapError("navfn update: expected changed cells inside the grid")
-        listed[cr, cc] = True
-        if (diff & ~listed).any():
-            raise MapError("navfn update: free_new differs from free at cells not listed as "
-                           "changed")
+            raise MapError("navfn update: expected changed cells inside the grid, got "
+                           f"{int((~ok).sum())} outside")
+        cr, cc = np.nonzero(free_new != self.free)
+        if cr.size == 0:
+            return self
         grid = OccupancyGrid(~free_new, self.resolution_m, self.origin_xy)
         if not free_new[self.goal_rc]:
             raise InfeasibleError(f"navfn update: the goal {self.goal_xy} is now in a blocked cell")

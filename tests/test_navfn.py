@@ -425,11 +425,18 @@ def test_update_on_a_real_map_equals_recompute(kernel):
     np.testing.assert_array_equal(up.values, full.values)
 
 
-def test_update_rejects_unlisted_changes(room_nf):
+def test_update_handles_unlisted_changes_and_rejects_bad_cells(room_nf):
     free = room_nf.free.copy()
     free[5, 5] = ~free[5, 5]
+    free[40, 33] = ~free[40, 33]
+    up = room_nf.update(free, [6], [6])  # a wrong list: the real changes are found
+    full = navigation_function(room_nf._grid(), room_nf.goal_xy, free=free)
+    np.testing.assert_array_equal(up.values, full.values)
+    assert room_nf.update(room_nf.free, [], []) is room_nf
     with pytest.raises(MapError):
-        room_nf.update(free, [6], [6])
+        room_nf.update(free, [70], [3])
+    with pytest.raises(MapError):
+        room_nf.update(free[:-1], [1], [1])
 
 
 # --- bad input -------------------------------------------------------------------------
