@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
 from formopt.exceptions import FormationError, FormoptError, MapError
@@ -524,9 +525,12 @@ def animate_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: 
     frames = np.unique(np.linspace(0, steps - 1, min(steps, max_frames)).round().astype(int))
     out = Path(path)
     fig, ax = _new_axes(None, _map_figsize(grid))
-    _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
     _mark_goal(ax, goal)
     _style_map_axes(ax, grid, None)
+    # Static proxies: the robots' own lines are redrawn (and removed) every frame.
+    _legend(ax, [*handles, *(Line2D([], [], color=_colour(i), lw=1.6, label=label[i])
+                             for i in range(n))])
     writer = PillowWriter(fps=fps)
     with writer.saving(fig, str(out), dpi):
         artists: list = []
