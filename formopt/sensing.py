@@ -6,10 +6,11 @@ sensor's range; every cell sampled before becomes known as free. The robots' map
 :class:`KnownMap`: the true state of every revealed cell, ``unknown`` elsewhere. See
 ``docs/theory/sensing.md`` for what the safety argument assumes.
 
-Sampling: ``ceil(2π R / (h/2))`` rays (adjacent rays at most half a cell apart at the
-full range) sampled every ``h/4`` along the ray. A cell grazed by a ray for less than
-``h/4`` may be missed; it then stays unknown, which is conservative (unknown counts as
-occupied for safety). A revealed cell always shows its true state.
+Sampling: ``ceil(2π R / h)`` rays (adjacent rays at most one cell apart at the full
+range, so a cell within range subtends at least the angle between two rays) sampled
+every ``h/3`` along the ray. A cell grazed by a ray for less than ``h/3`` may be
+missed; it then stays unknown, which is conservative (unknown counts as occupied for
+safety). A revealed cell always shows its true state.
 """
 
 from __future__ import annotations
@@ -49,42 +50,45 @@ class RangeSensor:
 
     def __post_init__(self) -> None:
         h = float(self.resolution_m)
-        n_rays = max(8, math.ceil(2 * math.pi * self.range_m / (h / 2)))
+        n_rays = max(8, math.ceil(2 * math.pi * self.range_m / h))
         ang = np.linspace(0.0, 2 * math.pi, n_rays, endpoint=False)
-        step = h / 4
-        dist = np.arange(0.0, self.range_m + 1e-12, step)
+        dist = np.arange(0.0, self.range_m + 1e-12, h / 3)
         if dist[-1] < self.range_m:
             dist = np.append(dist, self.range_m)
-        object.__setattr__(self, "_dirs", np.stack([np.cos(ang), np.sin(ang)], axis=1))
-        object.__setattr__(self, "_dist", dist)
+        # Sample offsets in cell units, computed once: a scan only adds the origin.
+        object.__setattr__(self, "_dx", dist[None, :] * np.cos(ang)[:, None] / h)
+        object.__setattr__(self, "_dy", dist[None, :] * np.sin(ang)[:, None] / h)
 
     @property
     def n_rays(self) -> int:
         """Number of rays per scan."""
-        return self._dirs.shape[0]  # type: ignore[attr-defined]
+        return self._dx.shape[0]  # type: ignore[attr-defined]
 
     def scan(self, truth: np.ndarray, grid: OccupancyGrid, origin_xy: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
-        """Cells seen from ``origin_xy`` (2,): flat indices of free and of occupied cells.
-
-        ``truth`` is the true obstacle mask (rows, cols); outside the map rays stop.
+        """Cells seen from ``origin_xy`` (2,): boolean masks (rows, cols) of free and of
+        occupied cells seen. ``truth`` is the true obstacle mask; rays stop outside the map.
         """
-        dirs, dist = self._dirs, self._dist  # type: ignore[attr-defined]
-        pts = origin_xy[None, None, :] + dist[None, :, None] * dirs[:, None, :]
-        row, col = grid.cell_of(pts)
-        inside = (row >= 0) & (row < grid.rows) & (col >= 0) & (col < grid.cols)
-        rr = np.where(inside, row, 0)
-        cc = np.where(inside, col, 0)
-        hit = ~inside | truth[rr, cc]
-        # Index of the first blocking sample along each ray (len if none).
-        first = np.where(hit.any(axis=1), hit.argmax(axis=1), hit.shape[1])
-        k = np.arange(hit.shape[1])[None, :]
-        before = k < first[:, None]
-        at = (k == first[:, None]) & inside
-        flat = rr * grid.cols + cc
-        free = np.unique(flat[before])
-        occ = np.unique(flat[at])
-        return free, occ
+        rows, cols = grid.shape
+        x0, y0 = grid.origin_xy
+        h = grid.resolution_m
+        col = np.floor((origin_xy[0] - x0) / h + self._dx).astype(np.int64)  # type: ignore
+        row = np.floor((origin_xy[1] - y0) / h + self._dy).astype(np.int64)  # type: ignore
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        flat = row * cols + col
+        sentinel = rows * cols  # one extra "obstacle" cell stands for the outside
+        flat[~inside] = sentinel
+        blocked = np.append(truth.ravel(), True)
+        hit = blocked[flat]
+        n_samples = hit.shape[1]
+        first = np.where(hit.any(axis=1), hit.argmax(axis=1), n_samples)
+        before = np.arange(n_samples)[None, :] < first[:, None]
+        seen = np.zeros(sentinel + 1, dtype=bool)
+        seen[flat[before]] = True
+        stop = first < n_samples
+        occ = np.zeros(sentinel + 1, dtype=bool)
+        occ[flat[stop, first[stop]]] = True
+        return seen[:-1].reshape(rows, cols), occ[:-1].reshape(rows, cols)
 
 
 def sensor_footprint(grid: OccupancyGrid, center_xy: np.ndarray, radius_m: float) -> np.ndarray:
@@ -120,26 +124,21 @@ class KnownMap:
         """Fraction of the map's cells revealed so far."""
         return float(self._known.mean())
 
-    def reveal(self, flat_indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mark cells (flat indices) as known; return (rows, cols) of the newly known."""
-        flat = np.asarray(flat_indices, dtype=np.int64).ravel()
-        k = self._known.ravel()
-        new = flat[~k[flat]]
-        if new.size:
-            k[new] = True
+    def reveal(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mark the cells of a boolean mask as known; return (rows, cols) of the newly known."""
+        new = np.asarray(mask, dtype=bool) & ~self._known
+        if new.any():
+            self._known |= new
             self._view = None
-        return np.unravel_index(new, self._known.shape)
+        return np.nonzero(new)
 
     def sense(self, sensor: RangeSensor, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scan from each position (m, 2); return (rows, cols) of the newly known cells."""
-        parts = []
+        seen = np.zeros(self._known.shape, dtype=bool)
         for p in np.atleast_2d(positions):
             free, occ = sensor.scan(self._truth, self._grid, np.asarray(p, dtype=float))
-            parts.extend([free, occ])
-        if not parts:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty
-        return self.reveal(np.concatenate(parts))
+            seen |= free | occ
+        return self.reveal(seen)
 
     def grid(self) -> OccupancyGrid:
         """The known map: revealed cells with their true state, the rest unknown."""

@@ -290,6 +290,19 @@ class _Maps:
         return True
 
 
+def _values(samples: list[tuple[np.ndarray, float]], nf: Any, kp: float) -> np.ndarray:
+    """``V = ½‖ṙ‖² + (kp/2) NF(r)`` at the control instants, with the final NF.
+
+    With a sensor this is the value on the final map (one interpolant for the whole
+    run instead of one per map update); without, it is the planner's NF.
+    """
+    if not samples:
+        return np.zeros(0)
+    pts = np.array([p for p, _ in samples])
+    kin = np.array([e for _, e in samples])
+    return kin + 0.5 * kp * np.asarray(nf.value(pts), dtype=float).reshape(-1)
+
+
 def simulate(scenario: Scenario, *, planner_kind: str | None = None,
              progress: bool = False) -> SimulationResult:
     """Run the scenario in closed loop.
@@ -413,7 +426,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         a = np.asarray(step.accel, dtype=float).reshape(2)
         a_over = float(np.linalg.norm(a)) > a_max * (1 + ACCEL_TOLERANCE)
         ctl_t.append(k * dt)
-        vnow.append(0.5 * float(V[ld] @ V[ld]) + 0.5 * kp * float(maps.nf.value(P[ld])))
+        vnow.append((P[ld].copy(), 0.5 * float(V[ld] @ V[ld])))
         ctl_a.append(a)
         vals.append(float(step.value))
         dvals.append(float(step.discrete_value))
@@ -466,7 +479,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         actuator_violation=np.array(act),
         control_t=np.array(ctl_t),
         leader_accel=np.array(ctl_a).reshape(-1, 2),
-        leader_values=np.array(vnow),
+        leader_values=_values(vnow, maps.nf, kp),
         leader_plan_values=np.array(vals),
         discrete_values=np.array(dvals),
         solve_s=np.array(solve),
