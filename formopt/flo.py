@@ -469,8 +469,13 @@ class LeaderObstacleMap:
                 f"origin {g.origin_xy}; got {new_grid.shape}, {new_grid.resolution_m}, "
                 f"{new_grid.origin_xy}"
             )
-        r = np.asarray(changed_rows, dtype=np.int64).ravel()
-        c = np.asarray(changed_cols, dtype=np.int64).ravel()
+        try:
+            r = np.asarray(changed_rows, dtype=np.int64).ravel()
+            c = np.asarray(changed_cols, dtype=np.int64).ravel()
+        except (TypeError, ValueError):
+            raise MapError(
+                f"flo update: expected integer cell indices, got {changed_rows!r}, {changed_cols!r}"
+            ) from None
         if r.shape != c.shape:
             raise MapError(
                 f"flo update: expected as many changed rows as cols, got {r.size} and {c.size}"
@@ -478,8 +483,16 @@ class LeaderObstacleMap:
         rows, cols = g.shape
         if r.size and (r.min() < 0 or r.max() >= rows or c.min() < 0 or c.max() >= cols):
             raise MapError(f"flo update: changed cells must lie in the {rows} x {cols} grid")
+        # Listed cells whose obstacle state did not change need no work (a sensor often
+        # re-reads known cells); with none left the blocked array is shared, read-only.
+        old_src, new_src = g.occupied[r, c], new_grid.occupied[r, c]
+        if self.unknown_as_occupied:
+            old_src = old_src | g.unknown[r, c]
+            new_src = new_src | new_grid.unknown[r, c]
+        moved = old_src != new_src
+        r, c = r[moved], c[moved]
         if r.size == 0:
-            return LeaderObstacleMap(
+            return _trusted(
                 new_grid, self.regions, self.blocked, self.unknown_as_occupied, self.kernels
             )
         ks = self.kernels

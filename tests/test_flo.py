@@ -326,6 +326,15 @@ def test_update_without_changes_keeps_blocked():
     assert np.array_equal(same.blocked, flo.blocked)
 
 
+def test_update_ignores_listed_cells_that_did_not_change():
+    rng = np.random.default_rng(6)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs)
+    rr, cc = np.mgrid[0 : grid.rows, 0 : grid.cols]
+    same = flo.update(grid.with_cells(), rr.ravel(), cc.ravel())
+    assert same.blocked is flo.blocked and not same.blocked.flags.writeable
+
+
 def test_update_rejects_other_geometry():
     grid = OccupancyGrid(np.zeros((5, 5), dtype=bool), 1.0)
     flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.1)])
@@ -335,6 +344,8 @@ def test_update_rejects_other_geometry():
         flo.update(grid, [0, 1], [0])
     with pytest.raises(MapError):
         flo.update(grid, [7], [0])
+    with pytest.raises(MapError):
+        flo.update(grid, ["a"], [0])
 
 
 # --- lookups, unknown cells, inputs ---------------------------------------------------
