@@ -158,7 +158,7 @@ class SimulationResult:
     actuator_violation: np.ndarray   # (steps, n) bool
     control_t: np.ndarray            # (control_steps,)
     leader_accel: np.ndarray         # (control_steps, 2)
-    leader_values: np.ndarray        # V(x(t)) of the leader's actual state (control_steps,)
+    leader_values: np.ndarray        # V(x(t)) of the leader's state, final NF (control_steps,)
     leader_plan_values: np.ndarray   # V at rest of the applied plan (control_steps,)
     discrete_values: np.ndarray      # best discrete candidate's V (control_steps,)
     solve_s: np.ndarray              # (control_steps,)

@@ -258,3 +258,30 @@ def test_examples_run_certified(name):
     s = r.summary()
     assert s["reached_goal"], name
     assert s["collisions"] == 0 and s["ur_violations"] == 0 and s["actuator_violations"] == 0
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 100_000), mode=st.sampled_from(["follow", "broadcast"]),
+       model=st.sampled_from(["random", "worst"]))
+def test_random_worlds_feasible_runs_are_safe(seed, mode, model):
+    """Random pillar worlds: whenever a scenario passes the checks, the run is certified."""
+    from hypothesis import assume
+
+    rng = np.random.default_rng(seed)
+    occ = np.zeros((50, 70), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    for _ in range(8):
+        r, c = rng.integers(3, 47), rng.integers(15, 55)
+        occ[r : r + rng.integers(2, 8), c : c + rng.integers(2, 8)] = True
+    room = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    start = [1.3, float(rng.uniform(1.0, 4.0))]
+    goal = [float(rng.uniform(5.8, 6.5)), float(rng.uniform(1.0, 4.0))]
+    sc = pair_scenario(mode, model, grid=room, start=start, goal=goal, duration_s=12.0,
+                       disturbance={"model": model, "seed": seed})
+    try:
+        check_feasible(sc)
+    except InfeasibleError:
+        assume(False)
+    r = simulate(sc)
+    check_monitors_independently(r)
+    assert r.flo.is_free(r.positions[:, r.leader_index]).all()
