@@ -509,3 +509,21 @@ def test_cli_png_and_bad_inputs(tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "error" in err[0]
+
+
+def test_paper_fig6_double_passage_becomes_a_single_slot():
+    # Paper Sec. IV: with the paper's (Lyapunov) regions "the double passage is turned
+    # into a single slot at (7, 5)", and the leader's FLO contains a copy of O.
+    from formopt.certify import certify
+    from formopt.formation import load_formation
+    from formopt.grid import load_map
+
+    paper_map = _ROOT / "examples" / "maps" / "paper.yaml"
+    if not paper_map.exists():
+        pytest.skip("paper map not built")
+    grid = load_map(paper_map)
+    regions = regions_from_certificate(certify(load_formation(_FORMATION), method="paper"))
+    flo = leader_obstacles(grid, regions)
+    assert flo.is_free(np.array([7.0, 5.0]))
+    assert not flo.is_free(np.array([[7.0, 4.3], [7.0, 5.7]])).any()
+    assert np.all(flo.blocked[grid.occupied])
