@@ -1,0 +1,93 @@
+"""``formopt certify``: the table, the JSON contract, and bad input of every kind."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from formopt.cli import main
+
+TRIANGLE = "examples/paper_triangle.toml"
+
+
+def test_table_by_default(capsys):
+    assert main(["certify", TRIANGLE]) == 0
+    out = capsys.readouterr().out
+    assert "method: exact" in out and "left" in out and "0.0579" in out
+
+
+@pytest.mark.parametrize("method", ["paper", "lemma", "ellipsoid", "exact"])
+def test_json_is_exactly_the_design_object(method, capsys):
+    assert main(["certify", TRIANGLE, "--method", method, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d) == {"method", "mode", "robots", "certificate"}
+    assert d["method"] == method and d["mode"] == "broadcast"
+    assert [r["name"] for r in d["robots"]] == ["leader", "left", "right"]
+    for r in d["robots"]:
+        assert set(r) == {"name", "radius", "lower_bound", "offset_from_leader",
+                          "body_radius", "accel_bound"}
+    assert d["robots"][0]["radius"] == 0.0
+    if method == "paper":
+        assert d["robots"][1]["radius"] == pytest.approx(0.375, abs=1e-15)
+        assert d["robots"][1]["lower_bound"] is None
+    if method == "exact":
+        assert d["robots"][1]["lower_bound"] <= d["robots"][1]["radius"]
+
+
+def _bad(tmp_path, text: str) -> str:
+    p = tmp_path / "f.toml"
+    p.write_text(text)
+    return str(p)
+
+
+GOOD = """mode = "broadcast"
+leader_accel_max = 0.5
+[[robots]]
+name = "a"
+[[robots]]
+name = "b"
+parent = "a"
+offset = [-1.0, 0.0]
+kp = 1.0
+kd = 1.0
+disturbance = 0.1
+"""
+
+
+@pytest.mark.parametrize("text", [
+    "this is [not toml",
+    GOOD.replace("kp = 1.0", "kp = -1.0"),
+    GOOD.replace('parent = "a"', 'parent = "zz"'),
+    GOOD.replace("disturbance = 0.1", "disturbance = 0.1\ncolour = 3"),
+    GOOD.replace('mode = "broadcast"', 'mode = "swarm"'),
+])
+def test_bad_formation_is_one_line_exit_2(tmp_path, capsys, text):
+    assert main(["certify", _bad(tmp_path, text)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("formopt certify: error:")
+
+
+def test_missing_file_exit_2(capsys):
+    assert main(["certify", "no/such/file.toml"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such formation file" in err[0]
+
+
+def test_unknown_method_exit_2(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["certify", TRIANGLE, "--method", "magic"])
+    assert info.value.code == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_console_entry_point_subprocess():
+    res = subprocess.run([sys.executable, "-m", "formopt", "certify", TRIANGLE, "--json",
+                          "--method", "paper"], capture_output=True, text=True)
+    assert res.returncode == 0
+    assert json.loads(res.stdout)["robots"][2]["radius"] == pytest.approx(0.375)
+    res = subprocess.run([sys.executable, "-m", "formopt", "certify", "nope.toml"],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
