@@ -365,15 +365,14 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         vel.append(V.copy())
         u = law.accel(P, V, a, w)
         acc.append(u)
+        act.append(np.linalg.norm(u, axis=1) > bound * (1 + ACCEL_TOLERANCE) + 1e-12)
         if uni is None:
             body.append(P.copy())
-            bound = np.asarray(cert.accel_bound, dtype=float)
-            act.append(np.linalg.norm(u, axis=1) > bound * (1 + ACCEL_TOLERANCE) + 1e-12)
         else:
             body.append(S[:, :2].copy())
             head.append(S[:, 2].copy())
-            act.append(np.zeros(n, dtype=bool))
 
+    bound = np.asarray(cert.accel_bound, dtype=float)
     scans = 0
     last_scan = None
     scan_move = scenario.grid.resolution_m / 2
