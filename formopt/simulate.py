@@ -390,7 +390,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     if known is not None:
         scan(P0 if uni is None else S[:, :2])
     maps = _Maps(scenario, setup, known)
-    if not bool(maps.flo.is_free(np.asarray(scenario.start))):
+    if known is not None and not bool(maps.flo.is_free(np.asarray(scenario.start))):
         raise InfeasibleError(
             f"start {list(scenario.start)}: the first scan (range "
             f"{scenario.sensor.range_m:g} m) does not reveal the formation's footprint, so "
