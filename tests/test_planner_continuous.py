@@ -49,7 +49,7 @@ def test_solver_options_override_defaults_and_reach_the_solver(trap):
     planner.step(*STATE)
     assert planner.last_stats["iter_count"] <= 1
     sqp = solver_options(_config(solver="sqpmethod"))
-    assert sqp["qpsol"] == "osqp" and sqp["max_iter"] == CONFIG.max_iter
+    assert sqp["qpsol"] == "osqp" and sqp["max_iter"] == 10
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])

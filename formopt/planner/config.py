@@ -54,8 +54,9 @@ class PlannerConfig:
         Chords bounding the accelerating parabola in the exact path check.
     solver : {"ipopt", "sqpmethod"}
         NLP solver of the continuous planner (``sqpmethod`` uses OSQP for its QPs).
-    max_iter : int
-        Iteration limit passed to the NLP solver.
+    max_iter : int, optional
+        Iteration limit passed to the NLP solver; default 10 for ``sqpmethod`` (it
+        converges in ~3 or not at all) and 30 for ``ipopt``.
     solver_options : mapping
         Extra options merged into the CasADi ``nlpsol`` options (after the defaults).
     heading_weight, clearance_weight, velocity_weight : float
@@ -72,8 +73,8 @@ class PlannerConfig:
     angles: int = 48
     radii: int = 24
     arc_pieces: int = 4
-    solver: str = "ipopt"
-    max_iter: int = 30
+    solver: str = "sqpmethod"
+    max_iter: int | None = None
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     heading_weight: float = 2.0
     clearance_weight: float = 0.2
@@ -103,12 +104,20 @@ class PlannerConfig:
         object.__setattr__(self, "angles", _count(self.angles, "angles", 3))
         object.__setattr__(self, "radii", _count(self.radii, "radii", 1))
         object.__setattr__(self, "arc_pieces", _count(self.arc_pieces, "arc_pieces", 1))
-        object.__setattr__(self, "max_iter", _count(self.max_iter, "max_iter", 1))
+        if self.max_iter is not None:
+            object.__setattr__(self, "max_iter", _count(self.max_iter, "max_iter", 1))
         if not isinstance(self.solver_options, Mapping):
             raise ScenarioError(
                 f"planner: solver_options must be a table, got {self.solver_options!r}"
             )
         object.__setattr__(self, "solver_options", MappingProxyType(dict(self.solver_options)))
+
+    @property
+    def solver_max_iter(self) -> int:
+        """The iteration limit in effect (``max_iter`` or the solver's default)."""
+        if self.max_iter is not None:
+            return self.max_iter
+        return 30 if self.solver == "ipopt" else 10
 
     @property
     def candidates(self) -> int:

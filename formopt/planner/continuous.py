@@ -38,7 +38,8 @@ _ARC_SAMPLES = 2
 _BRAKE_SAMPLES = 8
 _CLEARANCE_CELLS = 0.75  # > 0.5: a centre-distance above h/2 keeps off blocked cells
 _SMOOTH_SPEED = 1e-6
-_VDOT_MARGIN = 1e-5  # m/s; makes ‖v1‖ differentiable at rest
+_VDOT_MARGIN = 1e-5
+_INSIDE = 1e-6  # m/s; makes ‖v1‖ differentiable at rest
 
 
 def solver_options(config: PlannerConfig) -> dict[str, Any]:
@@ -48,7 +49,7 @@ def solver_options(config: PlannerConfig) -> dict[str, Any]:
             "print_time": False,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
-            "ipopt.max_iter": config.max_iter,
+            "ipopt.max_iter": config.solver_max_iter,
             "ipopt.tol": 1e-6,
             "ipopt.acceptable_tol": 1e-4,
             "ipopt.warm_start_init_point": "yes",
@@ -58,7 +59,9 @@ def solver_options(config: PlannerConfig) -> dict[str, Any]:
             "qpsol": "osqp",
             "qpsol_options": {"osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6},
                               "error_on_fail": False},
-            "max_iter": config.max_iter,
+            "max_iter": config.solver_max_iter,
+            "tol_du": 1e-4,
+            "tol_pr": 1e-7,
             "convexify_strategy": "regularize",
             "print_header": False,
             "print_iteration": False,
@@ -118,7 +121,9 @@ class ContinuousPlanner(DiscretePlanner):
         stop_vec = v1 * speed / (2 * a)
         stop = r1 + stop_vec
         g = [ca.dot(u, u), ca.dot(v1, v1)]
-        lbg, ubg = [-np.inf, -np.inf], [a * a, cfg.speed_max**2]
+        # Aim a little inside the disc and the speed bound: solvers meet constraints
+        # only to a tolerance, and the exact re-check allows rounding only.
+        lbg, ubg = [-np.inf, -np.inf], [a * a, (cfg.speed_max * (1 - _INSIDE)) ** 2]
         for k in range(_HULL_POINTS):
             gk = hull[:, k]
             g += [
@@ -188,6 +193,7 @@ class ContinuousPlanner(DiscretePlanner):
         params = np.concatenate([position, velocity, self.hull_parameters(position, velocity)
                                  .ravel(order="F")])
         reason = ""
+        nlp_s = float("nan")
         continuous_value = float("nan")
         plan = None
         try:
@@ -197,8 +203,12 @@ class ContinuousPlanner(DiscretePlanner):
             scale = _VDOT_MARGIN * self.config.accel_max
             ubg[2:2 + 2 * _HULL_POINTS:2] = -10 * scale * float(np.hypot(*velocity))
             ubg[3:3 + 2 * _HULL_POINTS:2] = -scale * self.config.speed_max
-            sol = self.solver(x0=ev.accel[best], p=params, lbx=-self.config.accel_max,
-                              ubx=self.config.accel_max, lbg=self._lbg, ubg=ubg)
+            t0 = time.perf_counter()
+            try:
+                sol = self.solver(x0=ev.accel[best], p=params, lbx=-self.config.accel_max,
+                                  ubx=self.config.accel_max, lbg=self._lbg, ubg=ubg)
+            finally:
+                nlp_s = time.perf_counter() - t0
             self.last_stats = dict(self.solver.stats())
             u = np.asarray(sol["x"], dtype=float).reshape(2)
             ok = bool(self.last_stats.get("success", False)) and np.isfinite(u).all()
@@ -230,7 +240,7 @@ class ContinuousPlanner(DiscretePlanner):
             plan = self._plan(ev, best, 0.0, continuous_value=continuous_value,
                               fallback=True, discrete_value=discrete_value)
         plan = dataclasses.replace(
-            plan, solve_s=time.perf_counter() - start, fallback_reason=reason
+            plan, solve_s=time.perf_counter() - start, fallback_reason=reason, nlp_s=nlp_s
         )
         self._remember(plan, position, velocity)
         return plan

@@ -46,6 +46,8 @@ class PlanStep:
     fallback_reason : str
         ``""``, ``"solver"`` (NLP failed), ``"check"`` (exact check rejected the NLP's
         solution) or ``"worse"`` (its value exceeded the discrete best).
+    nlp_s : float
+        Wall time of the NLP solve alone (continuous planner), s; NaN otherwise.
     """
 
     accel: np.ndarray
@@ -60,6 +62,7 @@ class PlanStep:
     candidates: int
     admissible: int
     fallback_reason: str = ""
+    nlp_s: float = float("nan")
 
     def accel_at(self, t_s: float) -> np.ndarray:
         """Acceleration ``t_s`` seconds into the control period."""
