@@ -41,7 +41,7 @@ FORMATION = (
     Disc((-1.5, -0.75), 0.35),
     Disc((-3.0, 0.0), 0.5),  # fourth robot, larger region (two edges from the leader)
 )
-CROP = 96
+CROP = 128
 
 
 # The machine is shared: CPU time of this (single-threaded) process is far less
@@ -109,7 +109,7 @@ def bench(name: str, grid: OccupancyGrid, repeat: int) -> None:
     results = {}
     for label, kern in (("a1 convolve2d, union kernel", [union]), ("a2 convolve2d, per robot", ks)):
         t, out = _best(
-            lambda kern=kern: _conv_flo(signal.convolve2d, padded, pad, shape, kern, box), 2
+            lambda kern=kern: _conv_flo(signal.convolve2d, padded, pad, shape, kern, box), 3
         )
         assert np.array_equal(out, ref_crop), f"{label} disagrees with formopt.flo"
         results[label] = t * scale
