@@ -105,7 +105,7 @@ def _bucket_dijkstra(dist: np.ndarray, allow: np.ndarray, front: np.ndarray, wid
         return
     fval = dist[front]
     stamp = np.empty(dist.shape, dtype=np.int64)
-    count = np.arange(dist.size)
+    count = np.arange(1024)
     while front.size:
         sel = fval < fval.min() + _SCALE
         nodes, vals = front[sel], fval[sel]
@@ -122,6 +122,8 @@ def _bucket_dijkstra(dist: np.ndarray, allow: np.ndarray, front: np.ndarray, wid
         won = dist[nb] == cand
         nb, cand = nb[won], cand[won]
         # one entry per node (ties reach a node twice with the same value)
+        if nb.size > count.size:
+            count = np.arange(2 * nb.size)
         n = count[: nb.size]
         stamp[nb] = n
         first = stamp[nb] == n
@@ -266,9 +268,10 @@ class NavigationFunction:
 
     @property
     def goal_rc(self) -> tuple[int, int]:
-        """Cell ``(row, col)`` of the goal."""
-        r, c = self._grid().cell_of(np.asarray(self.goal_xy))
-        return int(r), int(c)
+        """Cell ``(row, col)`` of the goal (the same floor rule as ``OccupancyGrid.cell_of``)."""
+        h = self.resolution_m
+        return (int(math.floor((self.goal_xy[1] - self.origin_xy[1]) / h)),
+                int(math.floor((self.goal_xy[0] - self.origin_xy[0]) / h)))
 
     def reachable(self, xy: np.ndarray) -> np.ndarray:
         """Whether points ``xy`` (..., 2) lie in a cell connected to the goal."""
@@ -449,19 +452,37 @@ class NavigationFunction:
         if not ok.all():
             raise MapError("navfn update: expected changed cells inside the grid, got "
                            f"{int((~ok).sum())} outside")
-        cr, cc = np.nonzero(free_new != self.free)
+        cr, cc = _changed_cells(self.free, free_new)
         if cr.size == 0:
             return self
-        grid = OccupancyGrid(~free_new, self.resolution_m, self.origin_xy)
         if not free_new[self.goal_rc]:
             raise InfeasibleError(f"navfn update: the goal {self.goal_xy} is now in a blocked cell")
         if self.metric != "octile" or self._state is None:
+            grid = OccupancyGrid(~free_new, self.resolution_m, self.origin_xy)
             return navigation_function(grid, self.goal_xy, free=free_new, metric=self.metric)
         dist, allow = _octile_update(self._state, self.free, free_new, cr, cc)
-        return NavigationFunction(
-            _to_metres(dist, self.shape, self.resolution_m), self.goal_xy, self.metric,
-            self.resolution_m, self.origin_xy, free_new, (dist, allow),
-        )
+        free_new = free_new.copy()
+        values = _to_metres(dist, self.shape, self.resolution_m)
+        for arr in (values, free_new):
+            arr.setflags(write=False)
+        # fresh arrays of the right type: skip __post_init__'s defensive copies
+        out = object.__new__(NavigationFunction)
+        for name, val in (("values", values), ("goal_xy", self.goal_xy), ("metric", self.metric),
+                          ("resolution_m", self.resolution_m), ("origin_xy", self.origin_xy),
+                          ("free", free_new), ("_state", (dist, allow))):
+            object.__setattr__(out, name, val)
+        return out
+
+
+def _changed_cells(old: np.ndarray, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(old != new)`` for bool grids, comparing 8 cells per machine word."""
+    a, b = np.ascontiguousarray(old).ravel(), np.ascontiguousarray(new).ravel()
+    n = a.size - a.size % 8
+    words = np.flatnonzero(a[:n].view(np.uint64) != b[:n].view(np.uint64))
+    idx = (words[:, None] * 8 + np.arange(8)).ravel()
+    idx = np.concatenate((idx, np.arange(n, a.size)))
+    idx = idx[a[idx] != b[idx]]
+    return np.unravel_index(idx, old.shape)
 
 
 def _octile_update(
@@ -483,15 +504,18 @@ def _octile_update(
     a2[r0:r1, c0:c1] = _allow_bits(pf, r0, r1, c0, c1)
     dist = dist_old.copy()
     off, wts, _ = _offsets(cols)
-    shifts = np.arange(8, dtype=np.uint8)
     changed = (cr + 1) * cols + cc + 1
     # Edges removed: a cell whose every shortest-path parent is gone loses its value.
     # Parents lie a bucket (one straight step) below their children, so deciding the
     # candidates bucket by bucket, in increasing order, sees every parent decided.
+    # Index lists, not full-grid masks, keep the cost local to the change.
     lost = np.zeros(dist.size, dtype=bool)
-    lost[changed[~free_new[cr, cc]]] = True
-    lost &= dist != _INF
-    seen = lost.copy()
+    seen = np.zeros(dist.size, dtype=bool)
+    first_lost = changed[~free_new[cr, cc]]
+    first_lost = first_lost[dist[first_lost] != _INF]
+    lost[first_lost] = True
+    seen[first_lost] = True
+    lost_list = [first_lost]
 
     def children(cells: np.ndarray) -> np.ndarray:
         kids = np.unique((cells[:, None] + off).ravel())
@@ -499,15 +523,16 @@ def _octile_update(
         seen[kids] = True
         return kids
 
-    ends = np.flatnonzero((allow_old & ~allow) != 0)
+    win = np.add.outer(np.arange(r0, r1) * cols, np.arange(c0, c1)).ravel()
+    ends = win[(allow_old[win] & ~allow[win]) != 0]
     ends = ends[(dist[ends] != _INF) & ~seen[ends]]
     seen[ends] = True
-    cand = np.concatenate((children(np.flatnonzero(lost)), ends))
+    cand = np.concatenate((children(first_lost), ends))
     while cand.size:
         dc = dist[cand]
         sel = dc < dc.min() + _SCALE
         nodes, cand = cand[sel], cand[~sel]
-        ok = ((allow[nodes][:, None] >> shifts) & np.uint8(1)).astype(bool)
+        ok = _MOVE_OK[allow[nodes]]
         nb = nodes[:, None] + off
         dn = dist[nb]
         support = ok & ~lost[nb] & (dn != _INF)
@@ -515,13 +540,14 @@ def _octile_update(
         dead = nodes[~support.any(axis=1) & (dist[nodes] != 0)]  # 0: the goal, a root
         if dead.size:
             lost[dead] = True
+            lost_list.append(dead)
             cand = np.concatenate((cand, children(dead)))
-    dist[lost] = _INF
+    gone = np.concatenate(lost_list)
+    dist[gone] = _INF
     # Re-grow from the cells bordering what was lost or changed.
-    touch = lost.copy()
-    touch[changed] = True
-    border = np.unique((np.flatnonzero(touch)[:, None] + np.append(off, 0)).ravel())
-    border = border[(dist[border] != _INF) & pf.ravel()[border]]
+    touch = np.concatenate((gone, changed))
+    border = np.unique((touch[:, None] + np.append(off, 0)).ravel())
+    border = border[(dist[border] != _INF) & (allow[border] != 0)]
     _bucket_dijkstra(dist, allow, border, cols)
     return dist, allow
 
