@@ -549,3 +549,28 @@ def test_cli_with_formation_and_goal_in_flo(tmp_path, capsys):
     assert main(["navfn", m, "--goal", str(x), str(y), "--formation", str(formation)]) == 2
     err = capsys.readouterr().err
     assert "FLO" in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("metric", ["octile", "euclidean"])
+def test_no_local_minima_on_the_warehouse_when_present(metric):
+    path = Path(__file__).resolve().parents[2] / "shared/data/ros/nav2_sandbox_warehouse"
+    if not (path / "warehouse.yaml").exists():
+        pytest.skip("../shared/data not beside the repository")
+    grid = load_map(path / "warehouse.yaml")
+    nf = navigation_function(grid, (0.0, 0.0), metric=metric)
+    assert _local_minima(nf, eight=metric == "octile") == 0
+    assert np.isfinite(nf.values).sum() > 1_000_000
+
+
+def test_cli_plain_png_needs_resolution(tmp_path, capsys):
+    from PIL import Image
+
+    img = np.full((20, 30), 255, dtype=np.uint8)
+    img[5:15, 10] = 0  # a wall, image row 0 = top
+    Image.fromarray(img).save(tmp_path / "m.png")
+    m = str(tmp_path / "m.png")
+    assert main(["navfn", m, "--goal", "0.25", "0.25"]) == 2
+    assert "resolution" in capsys.readouterr().err
+    assert main(["navfn", m, "--goal", "0.25", "0.25", "--resolution", "0.1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["reachable_cells"] == 20 * 30 - 10
