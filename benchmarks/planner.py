@@ -156,19 +156,23 @@ def main() -> None:
     print(f"discrete evaluate (full exact check of all candidates): median "
           f"{1e3 * med(t_full):.3f} ms")
     print(f"python loop baseline: median {1e3 * med(t_loop):.1f} ms over {len(t_loop)} states; "
-          f"ratio loop / step = {med(t_loop) / med(t_vec):.0f}x (same best value: checked)")
+          f"ratio loop / step = {med(t_loop) / med(t_vec):.0f}x, loop / full-check evaluate = "
+          f"{med(t_loop) / med(t_full):.0f}x (same best value: checked)")
 
     for solver in ("ipopt", "sqpmethod"):
         cont = make_planner(PlannerConfig(kind="continuous", solver=solver, **kw), flo, nf)
         plans = replay(cont, states)
         solve = np.array([p.solve_s for p in plans])
+        nlp = np.array([p.nlp_s for p in plans])
         le = np.mean([p.continuous_value <= p.discrete_value for p in plans])
         reasons = {}
         for p in plans:
             if p.fallback:
                 reasons[p.fallback_reason] = reasons.get(p.fallback_reason, 0) + 1
-        print(f"continuous {solver}: per step median {1e3 * med(solve):.2f} ms, "
-              f"p95 {1e3 * np.percentile(solve, 95):.2f} ms, max {1e3 * solve.max():.2f} ms; "
+        print(f"continuous {solver}: NLP solve median {1e3 * med(nlp):.2f} ms, "
+              f"p95 {1e3 * np.percentile(nlp, 95):.2f} ms, max {1e3 * nlp.max():.2f} ms; "
+              f"whole step median {1e3 * med(solve):.2f} ms, "
+              f"p95 {1e3 * np.percentile(solve, 95):.2f} ms; "
               f"ratio to discrete step {med(solve) / med(t_step):.1f}x; "
               f"fallbacks {sum(reasons.values())}/{len(plans)} {reasons}; "
               f"NLP value <= discrete in {le:.2f} of steps")
