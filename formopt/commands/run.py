@@ -19,6 +19,8 @@ from formopt.commands._io import output_dir, print_json, record_outputs
 
 __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
 
+# 8 s of animation at 10 fps: enough to follow a run, small enough to write quickly.
+GIF_FRAMES = 80
 FIGURES = ("run.png", "flo_nf_path.png", "deviation.png", "values.png")
 FILES = ("trajectory.npz", "summary.json", *FIGURES)
 
@@ -82,7 +84,8 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     if animate:
         written.append(plot.animate_run(grid, flo, result.positions, result.names,
                                         result.radius, result.planning_body_radius,
-                                        out / f"{prefix}run.gif", t=result.t, **common))
+                                        out / f"{prefix}run.gif", t=result.t,
+                                        max_frames=GIF_FRAMES, **common))
     return written
 
 
