@@ -118,7 +118,9 @@ def _validate_planner(planner: PlannerSettings, formation: Formation) -> None:
                       speed_max=planner.speed_max, kp=planner.kp,
                       accel_max=formation.leader_accel_max, **dict(planner.options))
     except FormoptError as exc:
-        raise ScenarioError(f"[planner] {exc}") from None
+        msg = str(exc)
+        msg = msg[len("planner:"):].lstrip() if msg.startswith("planner:") else msg
+        raise ScenarioError(f"[planner] {msg}") from None
     except TypeError as exc:  # a value of the wrong kind the config did not anticipate
         raise ScenarioError(f"[planner]: invalid option ({exc})") from None
 
@@ -216,6 +218,14 @@ class Scenario:
         if not isinstance(self.formation, Formation):
             raise ScenarioError(f"scenario: formation must be a Formation, got "
                                 f"{self.formation!r}")
+        for name, kind in (("planner", PlannerSettings), ("disturbance", DisturbanceSettings),
+                           ("sensor", SensorSettings), ("robot", UnicycleParams)):
+            value = getattr(self, name)
+            if not isinstance(value, kind) and not (value is None and name in ("sensor",
+                                                                                "robot")):
+                raise ScenarioError(
+                    f"scenario: {name} must be a {kind.__name__}, got {value!r}"
+                )
         object.__setattr__(self, "start", _point(self.start, "start"))
         object.__setattr__(self, "goal", _point(self.goal, "goal"))
         object.__setattr__(self, "duration_s", _num(self.duration_s, "duration_s",

@@ -141,3 +141,24 @@ def test_compare_reports_side_by_side(trap, tmp_path, capsys):
     for kind in ("discrete", "continuous", "classic"):
         assert (out / kind / "summary.json").exists()
     assert (out / "compare.png").exists() and (out / "values.png").exists()
+
+
+def test_terminal_value_fraction_counts_steps_where_continuous_is_not_worse():
+    from types import SimpleNamespace
+
+    from formopt.commands.compare import compare
+
+    def fake(plan, disc):
+        plan, disc = np.array(plan), np.array(disc)
+        summary = {k: 0 for k in ("reached_goal", "time_to_goal_s", "path_length_m",
+                                  "min_clearance_m", "solve_ms", "fallbacks", "collisions",
+                                  "ur_violations")}
+        return SimpleNamespace(leader_plan_values=plan, discrete_values=disc,
+                               summary=lambda: summary)
+
+    runs = {"discrete": fake([3.0, 2.0], [3.0, 2.0]),
+            "continuous": fake([2.0, 1.5, 1.2, 1.0], [2.5, 1.5, 1.1, 1.0 - 1e-12])}
+    report = compare(runs)
+    # 2.0 < 2.5, 1.5 = 1.5, 1.2 > 1.1 (worse), 1.0 vs 1.0 - 1e-12 (a tie within rounding)
+    assert report["terminal_value_le_discrete_fraction"] == 0.75
+    assert report["terminal_values"]["continuous"] == [2.0, 1.5, 1.2, 1.0]

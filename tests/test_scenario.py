@@ -286,3 +286,26 @@ def _is_scenario(path: Path) -> bool:
 
     return "map" in tomllib.loads(path.read_text(encoding="utf-8"))
 
+
+
+@pytest.mark.parametrize(("key", "value", "match"), [
+    ("max_iter", 0, r"\[planner\] max_iter"),
+    ("solver", "snopt", r"\[planner\] solver"),
+    ("angles", 2.5, r"\[planner\] angles"),
+])
+def test_planner_options_are_validated_at_load(world, key, value, match):
+    data = _base()
+    data["planner"][key] = value
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(_write(world, data))
+
+
+def test_planner_options_reach_the_planner_config(world):
+    from formopt.simulate import _planner_config
+
+    data = _base()
+    data["planner"].update(angles=12, radii=5, solver="sqpmethod")
+    s = load_scenario(_write(world, data))
+    cfg = _planner_config(s, "continuous")
+    assert (cfg.angles, cfg.radii, cfg.solver, cfg.kind) == (12, 5, "sqpmethod", "continuous")
+    assert cfg.accel_max == s.formation.leader_accel_max and cfg.speed_max == 0.5
