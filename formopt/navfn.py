@@ -76,7 +76,7 @@ def _compiled():
     """The numba kernel, or None when numba is not installed."""
     try:
         from formopt._octile_numba import SHIFT, dial
-    except ImportError:
+    except Exception:  # noqa: BLE001 -- absent or broken numba: the numpy loop is exact too
         return None
     if 1 << SHIFT != _SCALE:  # pragma: no cover - a guard on the shared constant
         raise RuntimeError("navfn: kernel step differs from _SCALE")
@@ -166,7 +166,14 @@ def _to_metres(dist: np.ndarray, shape: tuple[int, int], h: float) -> np.ndarray
 def octile_distance(free: np.ndarray, goal_rc: tuple[int, int]) -> np.ndarray:
     """Octile distance in cells from cell ``goal_rc`` over ``free`` (``inf`` if unreachable)."""
     free = np.asarray(free, dtype=bool)
-    dist, _ = _octile_state(free, goal_rc)
+    if free.ndim != 2:
+        raise MapError(f"navfn: expected a 2-D free mask, got shape {free.shape}")
+    r, c = (int(v) for v in goal_rc)
+    if not (0 <= r < free.shape[0] and 0 <= c < free.shape[1]) or not free[r, c]:
+        raise InfeasibleError(
+            f"navfn: expected the goal cell inside the grid {free.shape} and free, got {(r, c)}"
+        )
+    dist, _ = _octile_state(free, (r, c))
     return _to_metres(dist, free.shape, 1.0)
 
 

@@ -65,9 +65,10 @@ def test_kernels_agree_on_a_real_map(monkeypatch):
         pytest.skip("numba not installed")
     grid = load_map(MAI / "gppc/AcrosstheCape.map")
     free = ~grid.occupied
-    fast = octile_distance(free, (300, 400))
+    fast = octile_distance(free, (373, 271))
     monkeypatch.setattr(navfn_module, "_USE_NUMBA", False)
-    np.testing.assert_array_equal(fast, octile_distance(free, (300, 400)))
+    np.testing.assert_array_equal(fast, octile_distance(free, (373, 271)))
+    assert np.isfinite(fast).sum() > 100_000
 
 
 def test_no_corner_cutting():
@@ -453,6 +454,14 @@ def test_bad_goal_is_infeasible(goal, kwargs):
     with pytest.raises(InfeasibleError) as info:
         navigation_function(grid, goal, **kwargs)
     assert "\n" not in str(info.value) and "expected" in str(info.value)
+
+
+def test_octile_distance_rejects_a_bad_goal_cell():
+    free = np.ones((3, 3), bool)
+    free[1, 1] = False
+    for rc in ((1, 1), (3, 0), (-1, 2)):
+        with pytest.raises(InfeasibleError):
+            octile_distance(free, rc)
 
 
 def test_bad_metric_and_free_shape():
