@@ -447,7 +447,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
                 P, V = point_state(S, uni.offset_m)
             k += 1
             if (np.linalg.norm(P[ld] - goal) <= tol and np.linalg.norm(V[ld]) <= tol):
-                reached, t_goal = True, k * dt
+                reached, t_goal = True, round(k * dt, 9)
                 break
         if bar is not None:
             bar.update(1)
