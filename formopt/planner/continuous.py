@@ -3,7 +3,7 @@
 The NLP (built once) has the acceleration ``u`` in the disc ``‖u‖ ≤ a_max`` as its
 variable and the state ``(r0, v0)`` plus the step's gradient hull as parameters:
 
-* objective ``(kp/2)·NF(r_stop)`` with NF a B-spline through the vertex values of the
+* objective ``(kp/2)·NF(r_stop)`` with NF a cubic B-spline on the vertex values of the
   planner's cell-wise bilinear NF (:class:`~formopt.planner.problem.CellNavigation`);
 * ``‖v1‖ ≤ v_max`` after the period;
 * ``V̇ ≤ 0`` at both ends of the arc against every vertex of the convex hull of the
@@ -73,8 +73,19 @@ def solver_options(config: PlannerConfig) -> dict[str, Any]:
     return opts
 
 
-def _spline(name: str, x: np.ndarray, y: np.ndarray, values: np.ndarray) -> ca.Function:
-    return ca.interpolant(name, "bspline", [x, y], np.asarray(values, float).ravel(order="F"))
+def _spline(name: str, x0: float, y0: float, h: float, values: np.ndarray) -> ca.Function:
+    """Cubic B-spline whose control points are the samples ``values[ix, iy]``.
+
+    Samples at ``(x0 + ix·h, y0 + iy·h)``. A quasi-interpolant: it reproduces affine
+    functions exactly and smooths the rest at O(h²), and it is built in microseconds
+    (``casadi.interpolant(..., "bspline")`` solves for coefficients: ~14 s on a 384²
+    map, on every map update). Edge-padded by two so it covers the whole map.
+    """
+    v = np.pad(np.asarray(values, dtype=float), 2, mode="edge")
+    nx, ny = v.shape
+    kx = (x0 + (np.arange(nx + 4) - 4) * h).tolist()
+    ky = (y0 + (np.arange(ny + 4) - 4) * h).tolist()
+    return ca.Function.bspline(name, [kx, ky], v.ravel(order="F").tolist(), [3, 3], 1, {})
 
 
 class ContinuousPlanner(DiscretePlanner):
@@ -101,15 +112,14 @@ class ContinuousPlanner(DiscretePlanner):
         cfg = self.config
         prob = self.problem
         a, dt, half_kp = cfg.accel_max, cfg.control_period_s, 0.5 * cfg.kp
-        xk, yk, _ = nf.interpolant_data()
-        vx, vy = prob.cells.vertex_knots()
+        x0, y0 = prob.origin_xy
         # The objective is a B-spline of the planner's own NF (vertex values of the
         # cell-wise bilinear function the exact check scores), not of nf's cell values,
         # so that the NLP optimises (a smooth version of) the value it is judged by.
-        nf_fun = _spline("nf", vx, vy, prob.cells.vertex_values.T)
         h = prob.resolution_m
+        nf_fun = _spline("nf", x0, y0, h, prob.cells.vertex_values.T)
         clear = ndimage.distance_transform_edt(np.pad(prob.cells.valid, 1))[1:-1, 1:-1] * h
-        clear_fun = _spline("clear", np.asarray(xk), np.asarray(yk), clear.T)
+        clear_fun = _spline("clear", x0 + h / 2, y0 + h / 2, h, clear.T)
 
         u = ca.MX.sym("u", 2)
         p = ca.MX.sym("p", 4 + 2 * _HULL_POINTS)
