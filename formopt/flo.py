@@ -411,6 +411,9 @@ class LeaderObstacleMap:
     kernels: tuple[CellSpans, ...] = field(default=(), repr=False)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.grid, OccupancyGrid):
+            raise MapError(f"flo: expected an OccupancyGrid, got {type(self.grid).__name__}")
+        object.__setattr__(self, "regions", _check_regions(self.regions))
         b = np.array(self.blocked, dtype=bool, copy=True)
         if b.shape != self.grid.shape:
             raise MapError(f"flo: blocked shape {b.shape} differs from the grid {self.grid.shape}")

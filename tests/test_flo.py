@@ -527,3 +527,15 @@ def test_paper_fig6_double_passage_becomes_a_single_slot():
     assert flo.is_free(np.array([7.0, 5.0]))
     assert not flo.is_free(np.array([[7.0, 4.3], [7.0, 5.7]])).any()
     assert np.all(flo.blocked[grid.occupied])
+
+
+def test_direct_construction_validates():
+    from formopt.flo import LeaderObstacleMap
+
+    grid = OccupancyGrid(np.zeros((4, 5), dtype=bool), 1.0)
+    flo = LeaderObstacleMap(grid, (Disc((0.0, 0.0), 0.0),), np.zeros((4, 5), dtype=bool))
+    assert flo.kernels and not flo.blocked.flags.writeable
+    with pytest.raises(MapError):
+        LeaderObstacleMap(grid, (Disc((0.0, 0.0), 0.0),), np.zeros((5, 4), dtype=bool))
+    with pytest.raises(FormoptError):
+        LeaderObstacleMap(grid, (), np.zeros((4, 5), dtype=bool))
