@@ -107,3 +107,21 @@ def test_with_maps_rebuilds_the_nlp(trap):
     planner.step(start, (0.0, 0.0))
     again = planner.with_maps(flo, nf)
     assert again.solver is not planner.solver and again.previous is planner.previous
+
+
+def test_spline_reproduces_affine_functions():
+    """The quasi-interpolant B-spline is exact on affine data (checks knot placement and
+    coefficient order against a closed form)."""
+    import casadi as ca
+
+    from formopt.planner.continuous import _spline
+
+    x0, y0, h = 0.05, -1.0, 0.1
+    xs, ys = x0 + h * np.arange(12), y0 + h * np.arange(9)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    f = _spline("f", x0, y0, h, 2.0 * X - 3.0 * Y + 0.5)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        # Two samples in from the edge, where the edge padding does not reach.
+        p = (rng.uniform(xs[2], xs[-3]), rng.uniform(ys[2], ys[-3]))
+        assert abs(float(f(ca.DM(p))) - (2.0 * p[0] - 3.0 * p[1] + 0.5)) < 1e-12
