@@ -134,12 +134,12 @@ def bench(name: str, grid: OccupancyGrid, repeat: int) -> None:
         print(f"   ratio ours / {k:30s} {t_ours / v:.4f}")
 
 
-def bench_update(grid: OccupancyGrid, repeat: int) -> None:
+def bench_update(grid: OccupancyGrid, repeat: int, regions=FORMATION, label="") -> None:
     h = grid.resolution_m
     n = int(round(1.0 / h))
     rows, cols = grid.shape
     rng = np.random.default_rng(0)
-    flo = leader_obstacles(grid, FORMATION)
+    flo = leader_obstacles(grid, regions)
     r0, c0 = rows // 2, cols // 3
     occ = np.array(grid.occupied)
     unk = np.array(grid.unknown)
@@ -153,10 +153,10 @@ def bench_update(grid: OccupancyGrid, repeat: int) -> None:
     for _ in range(max(repeat, 3) * 3):
         t, upd = _best(lambda: flo.update(new, rr, cc), 5)
         t_inc = min(t_inc, t)
-        t, full = _best(lambda: leader_obstacles(new, FORMATION), 1)
+        t, full = _best(lambda: leader_obstacles(new, regions), 1)
         t_full = min(t_full, t)
     assert np.array_equal(upd.blocked, full.blocked), "update differs from a recompute"
-    print(f"\n== incremental update, {n} x {n} cells (1 m^2) changed on the warehouse ==")
+    print(f"\n== incremental update, {n} x {n} cells (1 m^2) changed on the warehouse{label} ==")
     print(
         f"update {t_inc * 1e3:.2f} ms, full recompute {t_full * 1e3:.1f} ms: "
         f"{t_full / t_inc:.1f}x faster (target >= 20x); equal to the recompute"
@@ -187,6 +187,15 @@ def main() -> None:
     warehouse = load_map(WAREHOUSE)
     bench("warehouse", warehouse, repeat)
     bench_update(warehouse, repeat)
+    # The project's example formation, with its exact certificate (smaller regions).
+    from formopt.certify import certify
+    from formopt.flo import regions_from_certificate
+    from formopt.formation import load_formation
+
+    triangle = Path(__file__).resolve().parents[1] / "examples" / "paper_triangle.toml"
+    regions = regions_from_certificate(certify(load_formation(triangle), method="exact"))
+    radii = ", ".join(f"{r.radius:.3f}" for r in regions)
+    bench_update(warehouse, repeat, regions, f", paper triangle (exact, radii {radii} m)")
 
 
 if __name__ == "__main__":
