@@ -106,8 +106,29 @@ def loop_best(planner, position, velocity) -> float:
 
 
 def replay(planner, states):
-    """Step the planner through recorded states; return the plans."""
-    return [planner.step(r, v) for r, v in states]
+    """Step the planner through recorded states; return plans and CPU time per step."""
+    plans, cpu = [], []
+    for r, v in states:
+        t0 = time.process_time()
+        plans.append(planner.step(r, v))
+        cpu.append(time.process_time() - t0)
+    return plans, np.array(cpu)
+
+
+def nlp_cpu(planner, states, plans):
+    """CPU time of the NLP solve alone, re-run from the same warm starts."""
+    out = []
+    a = planner.config.accel_max
+    for (r, v), plan in zip(states, plans, strict=True):
+        del plan
+        ev = planner.evaluate(r, v)
+        best = planner._best(ev, r)
+        p = np.concatenate([r, v, planner.hull_parameters(r, v).ravel(order="F")])
+        t0 = time.process_time()
+        planner.solver(x0=ev.accel[best], p=p, lbx=-a, ubx=a, lbg=planner._lbg,
+                       ubg=planner._ubg)
+        out.append(time.process_time() - t0)
+    return np.array(out)
 
 
 def main() -> None:
@@ -124,16 +145,18 @@ def main() -> None:
           f"{len(states)} steps, reached = {ro.reached}, candidates = {ro.plans[0].candidates}")
 
     fresh = make_planner(cfg, flo, nf)
-    t_step = []
+    t_step, c_step = [], []
     for r, v in states:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fresh.step(r, v)
         t_step.append(time.perf_counter() - t0)
-    t_full = []
+        c_step.append(time.process_time() - c0)
+    t_full, c_full = [], []
     for r, v in states:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fresh.evaluate(r, v, best_only=False)
         t_full.append(time.perf_counter() - t0)
+        c_full.append(time.process_time() - c0)
 
     base = make_planner(cfg, flo, nf)
     t_loop, t_vec = [], []
@@ -151,19 +174,22 @@ def main() -> None:
         else:
             base.step(r, v)
     med = np.median
-    print(f"discrete step (pruned exact check): median {1e3 * med(t_step):.3f} ms, "
-          f"p95 {1e3 * np.percentile(t_step, 95):.3f} ms")
+    print(f"discrete step (pruned exact check): median {1e3 * med(t_step):.3f} ms wall, "
+          f"{1e3 * med(c_step):.3f} ms CPU; p95 {1e3 * np.percentile(t_step, 95):.3f} ms wall, "
+          f"{1e3 * np.percentile(c_step, 95):.3f} ms CPU")
     print(f"discrete evaluate (full exact check of all candidates): median "
-          f"{1e3 * med(t_full):.3f} ms")
+          f"{1e3 * med(t_full):.3f} ms wall, {1e3 * med(c_full):.3f} ms CPU")
     print(f"python loop baseline: median {1e3 * med(t_loop):.1f} ms over {len(t_loop)} states; "
           f"ratio loop / step = {med(t_loop) / med(t_vec):.0f}x, loop / full-check evaluate = "
           f"{med(t_loop) / med(t_full):.0f}x (same best value: checked)")
 
     for solver in ("ipopt", "sqpmethod"):
         cont = make_planner(PlannerConfig(kind="continuous", solver=solver, **kw), flo, nf)
-        plans = replay(cont, states)
+        plans, cpu = replay(cont, states)
         solve = np.array([p.solve_s for p in plans])
         nlp = np.array([p.nlp_s for p in plans])
+        ncpu = nlp_cpu(make_planner(PlannerConfig(kind="continuous", solver=solver, **kw),
+                                    flo, nf), states, plans)
         le = np.mean([p.continuous_value <= p.discrete_value for p in plans])
         reasons = {}
         for p in plans:
@@ -171,8 +197,9 @@ def main() -> None:
                 reasons[p.fallback_reason] = reasons.get(p.fallback_reason, 0) + 1
         print(f"continuous {solver}: NLP solve median {1e3 * med(nlp):.2f} ms, "
               f"p95 {1e3 * np.percentile(nlp, 95):.2f} ms, max {1e3 * nlp.max():.2f} ms; "
-              f"whole step median {1e3 * med(solve):.2f} ms, "
-              f"p95 {1e3 * np.percentile(solve, 95):.2f} ms; "
+              f"CPU median {1e3 * med(ncpu):.2f} ms, p95 {1e3 * np.percentile(ncpu, 95):.2f} ms; "
+              f"whole step median {1e3 * med(solve):.2f} ms wall, {1e3 * med(cpu):.2f} ms CPU, "
+              f"p95 {1e3 * np.percentile(solve, 95):.2f} ms wall; "
               f"ratio to discrete step {med(solve) / med(t_step):.1f}x; "
               f"fallbacks {sum(reasons.values())}/{len(plans)} {reasons}; "
               f"NLP value <= discrete in {le:.2f} of steps")
