@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import scipy.integrate
 import scipy.linalg
+import scipy.optimize
 
 from formopt.certify import Certificate, certify
 from formopt.formation import Formation, load_formation
@@ -144,15 +145,25 @@ def l1_quad(A: np.ndarray, b: np.ndarray, c: np.ndarray, horizon: float,
     else:
         def g(t: float) -> float:
             return float(c @ scipy.linalg.expm(A * t) @ b)
+    # |g| has kinks at the zeros of g, which fool quadrature error estimates: locate
+    # them (sign changes on a fine grid, refined by brentq) and integrate between them.
+    grid = np.linspace(0.0, horizon, int(np.ceil(horizon / piece * 16)) + 1)
+    values = np.array([g(t) for t in grid])
+    cuts = [0.0]
+    for k in np.nonzero(values[:-1] * values[1:] < 0)[0]:
+        cuts.append(scipy.optimize.brentq(g, grid[k], grid[k + 1], xtol=1e-15))
+    cuts.append(horizon)
+    fine = []
+    for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+        pieces = max(1, int(np.ceil((hi - lo) / piece)))
+        fine.extend(np.linspace(lo, hi, pieces + 1)[:-1])
+    fine.append(horizon)
     total, err = 0.0, 0.0
-    t0 = 0.0
-    while t0 < horizon:
-        t1 = min(horizon, t0 + piece)
+    for t0, t1 in zip(fine[:-1], fine[1:], strict=True):
         v, e = scipy.integrate.quad(lambda t: abs(g(t)), t0, t1, limit=200,
                                     epsabs=1e-14, epsrel=1e-10)
         total += v
         err += e
-        t0 = t1
     return total, err
 
 

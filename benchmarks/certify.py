@@ -1,0 +1,75 @@
+"""Benchmark of ``certify(formation, "exact")`` against a naive per-pair quadrature.
+
+Cases: chains and random trees of 10, 50 and 200 robots (``verification.cases``). The
+baseline integrates every ``‖g_ij‖₁`` separately with :func:`scipy.integrate.quad` on the
+pair's own path chain (``verification.certify_recheck.l1_quad``), in the same process;
+for large cases it is timed on a random sample of pairs and extrapolated (said so in the
+output). Targets: a 50-robot tree in ≤ 1 s, 200 robots in ≤ 10 s.
+
+Run from the repository root: ``python -m benchmarks.certify [--skip-chain-200]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from formopt.certify import certify
+from verification.cases import chain, random_tree
+from verification.certify_recheck import l1_quad, pair_system
+
+TARGETS = {50: 1.0, 200: 10.0}
+
+
+def baseline(formation, cert, *, max_pairs: int, rng) -> tuple[float, int, int, float]:
+    """Seconds for all pairs (extrapolated if sampled), pairs, sampled, worst excess."""
+    pairs = [(formation.index(name), formation.index(ch), bounds)
+             for name, per in cert.data["l1_bounds"].items() for ch, bounds in per.items()]
+    sample = pairs if len(pairs) <= max_pairs else [
+        pairs[k] for k in rng.choice(len(pairs), max_pairs, replace=False)]
+    horizon = float(cert.data["horizon_s"])
+    worst = 0.0
+    t0 = time.perf_counter()
+    for i, j, (lo, up) in sample:
+        A, b, c = pair_system(formation, i, j, "y")
+        value, err = l1_quad(A, b, c, horizon, piece=1.0 / np.abs(np.linalg.eigvals(A)).max())
+        # the certified interval must contain the quadrature value (up to its error)
+        worst = max(worst, (value - err - up) / up, (lo - value - err) / lo)
+    spent = time.perf_counter() - t0
+    return spent * len(pairs) / len(sample), len(pairs), len(sample), worst
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print one table row per case."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-chain-200", action="store_true",
+                        help="skip the 200-robot chain (minutes: string instability)")
+    parser.add_argument("--max-pairs", type=int, default=15,
+                        help="pairs timed for the baseline before extrapolating")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(0)
+    print("| case | robots | exact s | pairs | baseline s | speedup | target | "
+          "max radius m | containment |")
+    print("|---|---:|---:|---:|---:|---:|---|---:|---|")
+    for n in (10, 50, 200):
+        for kind, formation in (("tree", random_tree(n, 0)), ("chain", chain(n))):
+            if kind == "chain" and n == 200 and args.skip_chain_200:
+                continue
+            t0 = time.perf_counter()
+            cert = certify(formation, "exact")
+            exact_s = time.perf_counter() - t0
+            base_s, pairs, sampled, worst = baseline(formation, cert, max_pairs=args.max_pairs,
+                                                     rng=rng)
+            target = TARGETS.get(n)
+            met = "-" if target is None else ("met" if exact_s <= target else "MISSED")
+            note = "" if sampled == pairs else f" (from {sampled})"
+            print(f"| {kind} | {n} | {exact_s:.2f} | {pairs} | {base_s:.1f}{note} | "
+                  f"{base_s / exact_s:.0f}x | {met} | {max(cert.radius):.4g} | "
+                  f"{'ok' if worst <= 1e-9 else f'VIOLATED {worst:.1e}'} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
