@@ -13,7 +13,7 @@ at most ``rho_i`` (closed sets: touching is a collision). The FLO is the union o
 robots of the occupancy dilated by ``K_i`` (``docs/theory/flo.md`` has the argument).
 
 Each ``K_i`` is a union of row spans (one column interval per row shift). The union
-of dilations is computed 64 leader cells per machine word: rows packed with a stride so
+of dilations is computed 8 leader cells per byte: rows packed with a stride so
 that vertical moves are slices, a sparse table along the columns so that a span is the
 OR of two blocks, and runs of kernel rows OR-reduced through one strided view each.
 """
@@ -247,41 +247,45 @@ def _extent(kernels: Sequence[CellSpans]) -> tuple[int, int, int, int]:
 
 
 def _pack_rows_strided(buf: np.ndarray, words: int) -> np.ndarray:
-    """Pack ``64·words`` 0/1 rows: bit ``k`` of ``out[w, c]`` is row ``k·words + w``.
+    """Pack ``8·words`` 0/1 rows into bytes: bit ``k`` of ``out[w, c]`` is row ``k·words + w``.
 
-    With this stride a shift by ``dr`` rows is a shift by ``dr`` word rows, plus one bit
-    for the rows that wrap around, so vertical moves cost no per-word bit shifting.
+    With this stride a shift by ``dr`` rows is a shift by ``dr`` byte rows, plus one bit
+    for the rows that wrap around, so vertical moves cost no per-byte bit shifting.
+    Bytes rather than 64-bit words: the table of shifted rows has ``words + span`` rows
+    for a kernel span of ``span`` rows, and more rows per word make ``words`` small
+    against ``span``; the number of bits moved is the same.
     """
-    u = buf.reshape(8, 8, words, buf.shape[1])
-    by = u[:, 0].copy()
+    u = buf.reshape(8, words, buf.shape[1])
+    out = u[0].copy()
     for j in range(1, 8):
-        by |= u[:, j] << np.uint8(j)
-    return np.ascontiguousarray(by.transpose(1, 2, 0)).view("<u8")[..., 0]
+        out |= u[j] << np.uint8(j)
+    return out
 
 
-def _unpack_rows_strided(words_arr: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`_pack_rows_strided`: a bool array of ``64·words`` rows."""
-    s, n = words_arr.shape
-    # Bytes first made contiguous per bit plane, so each unpacking pass streams.
-    by = np.ascontiguousarray(
-        words_arr.astype("<u8", copy=False).view(np.uint8).reshape(s * n, 8).T
-    )
-    out = np.empty((8, 8, s * n), dtype=np.uint8)
+def _unpack_rows_strided(packed: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_pack_rows_strided`: a bool array of ``8·words`` rows."""
+    s, n = packed.shape
+    out = np.empty((8, s, n), dtype=np.uint8)
     for j in range(8):
-        np.bitwise_and(by >> np.uint8(j), np.uint8(1), out=out[:, j])
-    return out.reshape(64 * s, n).view(bool)
+        np.bitwise_and(packed >> np.uint8(j), np.uint8(1), out=out[j])
+    return out.reshape(8 * s, n).view(bool)
+
+
+@functools.lru_cache(maxsize=64)
+def _sorted_lookups(kernels: tuple[CellSpans, ...]) -> tuple[tuple[int, int, int, int, int], ...]:
+    """All kernels' lookup runs, level by level, so the one table being read stays in cache."""
+    return tuple(sorted(g for k in kernels for g in k._lookups))
 
 
 def _blocked_bits(
     occupied: np.ndarray, unknown: np.ndarray | None, kernels: Sequence[CellSpans]
 ) -> np.ndarray:
-    """Blocked flags of the whole grid, 64 leader cells per machine word.
+    """Blocked flags of the whole grid, 8 leader cells per byte.
 
-    Rows are packed with a
-    stride (:func:`_pack_rows_strided`), so a kernel row ``dr`` is a slice of a table of
-    pre-shifted word rows; a span ``[lo, hi]`` is the OR of two blocks of a sparse table
-    ``T_j[c] = OR(src[c : c + 2^j])`` along the columns. Each kernel row costs two
-    in-place ORs over ``rows·cols/64`` words.
+    Rows are packed with a stride (:func:`_pack_rows_strided`), so a kernel row ``dr``
+    is a slice of a table of pre-shifted byte rows; a span ``[lo, hi]`` is the OR of two
+    blocks of a sparse table ``T_j[c] = OR(src[c : c + 2^j])`` along the columns; runs
+    of kernel rows are OR-reduced through one strided view each.
     """
     rows, cols = occupied.shape
     dr_min, dr_max, lo_min, hi_max = _extent(kernels)
@@ -289,25 +293,26 @@ def _blocked_bits(
     vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
     if va1 <= va0 or vb1 <= vb0:
         return np.ones((rows, cols), dtype=bool)
-    words = -(-rows // 64)
-    buf = np.zeros((64 * words, cols), dtype=np.uint8)
+    words = -(-rows // 8)
+    buf = np.zeros((8 * words, cols), dtype=np.uint8)
     if unknown is None:
         buf[:rows] = occupied
     else:
         np.logical_or(occupied, unknown, out=buf[:rows].view(bool))
     x = _pack_rows_strided(buf, words)
-    # Word row w + dr of the source, for w in [0, words) and every kernel dr: row
-    # k·words + w + dr is bit k + q of word row (w + dr) mod words, q = (w + dr) // words.
-    # Whole groups of ``words`` word rows share q, so each group is x shifted by q bits.
+    # Byte row w + dr of the source, for w in [0, words) and every kernel dr: row
+    # k·words + w + dr is bit k + q of byte row (w + dr) mod words, q = (w + dr) // words.
+    # Whole groups of ``words`` byte rows share q, so each group is x shifted by q bits;
+    # groups 8 or more bits away lie outside the map and stay 0.
     g0, g1 = dr_min // words, (words - 1 + dr_max) // words
-    q = np.arange(g0, g1 + 1)
-    y3 = np.zeros((q.size, words, cols), dtype=np.uint64)
-    # Shifts of 64 or more bits are undefined in C: those groups lie outside, stay 0.
-    n0, z, p1 = (int(np.searchsorted(q, v)) for v in (-63, 0, 64))
-    z1 = z + 1 if z < q.size and q[z] == 0 else z
-    y3[z:z1] = x
-    np.left_shift(x[None], (-q[n0:z]).astype(np.uint64)[:, None, None], out=y3[n0:z])
-    np.right_shift(x[None], q[z1:p1].astype(np.uint64)[:, None, None], out=y3[z1:p1])
+    y3 = np.zeros((g1 - g0 + 1, words, cols), dtype=np.uint8)
+    for i, qv in enumerate(range(g0, g1 + 1)):
+        if qv == 0:
+            y3[i] = x
+        elif 0 < qv < 8:
+            np.right_shift(x, np.uint8(qv), out=y3[i])
+        elif -8 < qv < 0:
+            np.left_shift(x, np.uint8(-qv), out=y3[i])
     y = y3.reshape(-1, cols)
     base_row = g0 * words
     widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
@@ -319,20 +324,17 @@ def _blocked_bits(
         t[:, -step:] = prev[:, -step:]
         tables.append(t)
     # Leader cells whose kernel leaves the map see outside space: all their bits set.
-    acc = np.zeros((words, cols), dtype=np.uint64)
-    acc[:, :vb0] = ~np.uint64(0)
-    acc[:, vb1:] = ~np.uint64(0)
-    bad = np.r_[0:va0, va1 : 64 * words]
-    row_mask = np.zeros(words, dtype=np.uint64)
-    np.bitwise_or.at(
-        row_mask, bad % words, np.left_shift(np.uint64(1), (bad // words).astype(np.uint64))
-    )
+    acc = np.zeros((words, cols), dtype=np.uint8)
+    acc[:, :vb0] = 255
+    acc[:, vb1:] = 255
+    bad = np.r_[0:va0, va1 : 8 * words]
+    row_mask = np.zeros(words, dtype=np.uint8)
+    np.bitwise_or.at(row_mask, bad % words, np.left_shift(1, bad // words).astype(np.uint8))
     acc |= row_mask[:, None]
     win = acc[:, vb0:vb1]
     n = vb1 - vb0
-    tmp = np.empty((words, n), dtype=np.uint64)  # reused: big fresh arrays page-fault
-    # Level by level, so the one table being read stays in cache.
-    for j, d, c, step, length in sorted(g for k in kernels for g in k._lookups):
+    tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
+    for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
         t = tables[j]
         r0, c0 = d - base_row, vb0 + c
         if length == 1:
