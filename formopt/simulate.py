@@ -408,7 +408,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         from tqdm import tqdm
 
         bar = tqdm(total=n_control, desc=f"formopt run ({kind})", unit="ctl", delay=2.0,
-                   leave=False)
+                   mininterval=0.5, leave=False)
     k = 0
     w = np.zeros((n, 2))
     a = np.zeros(2)
