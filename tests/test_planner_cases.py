@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from formopt.flo import LeaderObstacleMap
+from formopt.flo import Disc, LeaderObstacleMap
 from formopt.grid import OccupancyGrid
 from formopt.navfn import navigation_function
 from formopt.planner import PlannerConfig
@@ -24,9 +24,13 @@ def boxed(rows: int, cols: int) -> np.ndarray:
 
 
 def maps(occ: np.ndarray, goal, metric: str = "octile", h: float = H):
-    """(flo, nf) for a leader alone (its FLO is the occupancy) and a goal."""
+    """(flo, nf) for a goal, with the occupancy itself as the FLO.
+
+    The FLO is given directly (a point leader whose blocked cells are exactly the
+    occupied ones), so that one-cell corridors stay open in the tests.
+    """
     grid = OccupancyGrid(occ, h)
-    flo = LeaderObstacleMap(grid, (), occ)
+    flo = LeaderObstacleMap(grid, (Disc((0.0, 0.0), 0.0),), occ)
     return flo, navigation_function(grid, goal, free=flo.free, metric=metric)
 
 

@@ -14,6 +14,7 @@ from test_planner_cases import (
     u_trap,
 )
 
+from formopt.exceptions import InfeasibleError
 from formopt.planner import (
     DiscretePlanner,
     PlannerConfig,
@@ -156,3 +157,13 @@ def test_with_maps_keeps_previous_plan():
     flo2, nf2 = maps(occ2, goal)
     again = planner.with_maps(flo2, nf2)
     assert again.previous is plan and again.problem.flo is flo2
+
+
+@pytest.mark.parametrize("state", [((np.nan, 1.0), (0.0, 0.0)), ((1.0, 1.0), (0.0,)),
+                                   ((1.0, 1.0), "fast")])
+def test_bad_leader_state_is_rejected(state):
+    occ, start, goal = u_trap()
+    flo, nf = maps(occ, goal)
+    planner = make_planner(CONFIG, flo, nf)
+    with pytest.raises(InfeasibleError, match="planner: expected"):
+        planner.step(*state)

@@ -29,7 +29,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from formopt.exceptions import SolverError
 from formopt.planner.config import PlannerConfig
-from formopt.planner.discrete import DiscretePlanner, PlanStep
+from formopt.planner.discrete import DiscretePlanner, PlanStep, leader_state
 
 __all__ = ["ContinuousPlanner", "solver_options"]
 
@@ -195,8 +195,7 @@ class ContinuousPlanner(DiscretePlanner):
     def step(self, position: Any, velocity: Any) -> PlanStep:
         """Discrete best, then the NLP from it; apply the NLP's solution only if checked."""
         start = time.perf_counter()
-        position = np.asarray(position, dtype=float).reshape(2)
-        velocity = np.asarray(velocity, dtype=float).reshape(2)
+        position, velocity = leader_state(position, velocity)
         ev = self.evaluate(position, velocity)
         best = self._best(ev, position)
         discrete_value = float(np.where(ev.admissible, ev.value, np.inf).min())

@@ -8,10 +8,11 @@ from typing import Any
 
 import numpy as np
 
+from formopt.exceptions import InfeasibleError
 from formopt.planner.config import PlannerConfig
 from formopt.planner.problem import Evaluation, Problem, braking_command
 
-__all__ = ["PlanStep", "DiscretePlanner", "sample_window"]
+__all__ = ["PlanStep", "DiscretePlanner", "leader_state", "sample_window"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,6 +68,23 @@ class PlanStep:
     def accel_at(self, t_s: float) -> np.ndarray:
         """Acceleration ``t_s`` seconds into the control period."""
         return self.accel if t_s < self.accel_duration_s else np.zeros(2)
+
+
+def leader_state(position: Any, velocity: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(position, velocity)`` as finite float (2,) arrays, or InfeasibleError."""
+    try:
+        r = np.asarray(position, dtype=float).reshape(2)
+        v = np.asarray(velocity, dtype=float).reshape(2)
+    except (TypeError, ValueError):
+        raise InfeasibleError(
+            f"planner: expected the leader state as two (x, y) pairs, got "
+            f"{position!r}, {velocity!r}"
+        ) from None
+    if not (np.isfinite(r).all() and np.isfinite(v).all()):
+        raise InfeasibleError(
+            f"planner: expected a finite leader state, got {r.tolist()}, {v.tolist()}"
+        )
+    return r, v
 
 
 def sample_window(config: PlannerConfig) -> np.ndarray:
@@ -170,8 +188,7 @@ class DiscretePlanner:
     def step(self, position: Any, velocity: Any) -> PlanStep:
         """Plan from the leader state; return the command for the next period."""
         start = time.perf_counter()
-        position = np.asarray(position, dtype=float).reshape(2)
-        velocity = np.asarray(velocity, dtype=float).reshape(2)
+        position, velocity = leader_state(position, velocity)
         ev = self.evaluate(position, velocity)
         best = self._best(ev, position)
         plan = self._plan(ev, best, time.perf_counter() - start)
