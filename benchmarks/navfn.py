@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-import formopt.navfn as navfn_module
+import formopt._octile as octile_module
 from formopt.grid import load_map
 from formopt.navfn import navigation_function, warm_up
 
@@ -94,19 +94,19 @@ def _goals(free: np.ndarray, k: int, seed: int = 0) -> list[int]:
 
 
 def _numpy_only(fn):
-    saved = navfn_module._USE_NUMBA
-    navfn_module._USE_NUMBA = False
+    saved = octile_module._USE_NUMBA
+    octile_module._USE_NUMBA = False
     try:
         return fn()
     finally:
-        navfn_module._USE_NUMBA = saved
+        octile_module._USE_NUMBA = saved
 
 
 def bench_full(name: str, path: Path, goals: int, repeat: int) -> None:
     grid = load_map(path)
     free = ~grid.occupied
     h = grid.resolution_m
-    compiled = navfn_module._compiled() is not None
+    compiled = octile_module._compiled() is not None
     ratios, np_ratios, eratios = [], [], []
     for g in _goals(free, goals):
         r, c = divmod(g, grid.cols)
@@ -183,7 +183,7 @@ def main() -> None:
     goals, repeat = (1, 1) if args.quick else (3, 3)
     t0 = time.perf_counter()
     warm_up()
-    kernel = "numba kernel" if navfn_module._compiled() is not None else "numpy loop only"
+    kernel = "numba kernel" if octile_module._compiled() is not None else "numpy loop only"
     print(f"octile NF: {kernel}; load/compile before timing {time.perf_counter() - t0:.2f} s"
           " wall (once)")
     for name, path in MAPS.items():

@@ -1,7 +1,7 @@
 """Compiled kernel of the octile navigation function (optional: used when numba imports).
 
 Dial's algorithm on the same fixed-point integer lengths as the numpy loop in
-:mod:`formopt.navfn`, so both give identical distances: a bucket is one straight step
+:mod:`formopt._octile`, so both give identical distances: a bucket is one straight step
 wide, every entry of the lowest bucket is final, and an entry of bucket ``b`` relaxes
 into buckets ``b + 1`` or ``b + 2`` only (a diagonal is < 2 straight steps), so three
 rotating stacks hold the whole queue. Seeds (the front of an incremental update) may
@@ -15,7 +15,7 @@ from numba import njit
 
 __all__ = ["dial", "SHIFT"]
 
-# One straight step is 2**SHIFT units (formopt.navfn._SCALE): bucket = value >> SHIFT.
+# One straight step is 2**SHIFT units (formopt._octile._SCALE): bucket = value >> SHIFT.
 SHIFT = 36
 
 

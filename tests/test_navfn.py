@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import formopt.navfn as navfn_module
+import formopt._octile as octile_module
 from formopt.cli import main
 from formopt.exceptions import InfeasibleError, MapError
 from formopt.grid import OccupancyGrid, load_map
@@ -61,12 +61,12 @@ def test_open_3x3_in_metres():
 
 
 def test_kernels_agree_on_a_real_map(monkeypatch):
-    if navfn_module._compiled() is None:
+    if octile_module._compiled() is None:
         pytest.skip("numba not installed")
     grid = load_map(MAI / "gppc/AcrosstheCape.map")
     free = ~grid.occupied
     fast = octile_distance(free, (373, 271))
-    monkeypatch.setattr(navfn_module, "_USE_NUMBA", False)
+    monkeypatch.setattr(octile_module, "_USE_NUMBA", False)
     np.testing.assert_array_equal(fast, octile_distance(free, (373, 271)))
     assert np.isfinite(fast).sum() > 100_000
 
@@ -108,8 +108,8 @@ def test_unreachable_is_inf_and_unknown_counts_as_free():
 def kernel(request, monkeypatch):
     """Run with the numpy loop, and with the optional numba kernel when installed."""
     if request.param == "numpy":
-        monkeypatch.setattr(navfn_module, "_USE_NUMBA", False)
-    elif navfn_module._compiled() is None:
+        monkeypatch.setattr(octile_module, "_USE_NUMBA", False)
+    elif octile_module._compiled() is None:
         pytest.skip("numba not installed")
     return request.param
 
