@@ -288,6 +288,12 @@ def _load_grid(path: Path, resolution: float | None) -> OccupancyGrid:
 
     if not path.exists():
         raise ScenarioError(f"map: no such map file {path}")
+    if resolution is None and path.suffix.lower() in (".png", ".pgm", ".bmp", ".jpg", ".jpeg",
+                                                      ".tif", ".tiff", ".gif"):
+        raise ScenarioError(
+            f"map_resolution_m: a plain image map ({path.name}) needs a cell size in m, "
+            f"got none"
+        )
     return load_map(path, resolution_m=resolution)
 
 

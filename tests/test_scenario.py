@@ -309,3 +309,19 @@ def test_planner_options_reach_the_planner_config(world):
     cfg = _planner_config(s, "continuous")
     assert (cfg.angles, cfg.radii, cfg.solver, cfg.kind) == (12, 5, "sqpmethod", "continuous")
     assert cfg.accel_max == s.formation.leader_accel_max and cfg.speed_max == 0.5
+
+
+def test_plain_image_maps_need_map_resolution(world):
+    from PIL import Image
+
+    img = np.full((30, 50), 255, dtype=np.uint8)
+    img[0, :] = img[-1, :] = img[:, 0] = img[:, -1] = 0
+    Image.fromarray(img).save(world / "maps" / "room.png")
+    data = _base()
+    data["map"] = "maps/room.png"
+    with pytest.raises(ScenarioError, match="map_resolution_m: a plain image map"):
+        load_scenario(_write(world, data))
+    data["map_resolution_m"] = 0.1
+    s = load_scenario(_write(world, data))
+    assert s.grid.shape == (30, 50) and s.grid.resolution_m == 0.1
+    assert s.grid.occupied[0].all() and not s.grid.occupied[15, 25]
