@@ -249,3 +249,26 @@ def test_bad_input_is_one_line_map_error(tmp_path, case):
         load_map(path, res)
     msg = str(info.value)
     assert "\n" not in msg and "expected" in msg
+
+
+def test_sixteen_bit_and_palette_images(tmp_path):
+    Image.fromarray(np.array([[0, 30000, 65535]], dtype=np.uint16)).save(tmp_path / "w.png")
+    g16 = load_image(tmp_path / "w.png", 1.0)
+    # 30000 / 65535 = .458 -> p = .542: between the thresholds
+    np.testing.assert_array_equal(g16.occupied[0], [True, False, False])
+    np.testing.assert_array_equal(g16.unknown[0], [False, True, False])
+    pal = Image.fromarray(np.array([[0, 1, 2]], np.uint8), mode="P")
+    pal.putpalette([0, 0, 0, 128, 128, 128, 255, 255, 255])
+    pal.save(tmp_path / "p.png")
+    gp = load_image(tmp_path / "p.png", 1.0)
+    np.testing.assert_array_equal(gp.occupied[0], [True, False, False])
+    np.testing.assert_array_equal(gp.unknown[0], [False, True, False])
+
+
+def test_yaml_with_absolute_image_path_and_scale_mode(tmp_path):
+    img = _write_png(tmp_path / "abs.png", np.array([[0, 128, 255]]))
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    g = load_ros_yaml(_yaml(sub / "m.yaml", str(img), mode="scale"))
+    np.testing.assert_array_equal(g.occupied[0], [True, False, False])
+    np.testing.assert_array_equal(g.unknown[0], [False, True, False])
