@@ -158,9 +158,13 @@ class NavigationFunction:
 
     def reachable(self, xy: np.ndarray) -> np.ndarray:
         """Whether points ``xy`` (..., 2) lie in a cell connected to the goal."""
-        g = self._grid()
-        row, col = g.cell_of(xy)
-        inside = g.contains(xy)
+        xy = np.asarray(xy, dtype=float)
+        h = self.resolution_m
+        col = np.floor((xy[..., 0] - self.origin_xy[0]) / h)
+        row = np.floor((xy[..., 1] - self.origin_xy[1]) / h)
+        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        row = np.where(inside, row, 0).astype(np.int64)
+        col = np.where(inside, col, 0).astype(np.int64)
         out = np.zeros(inside.shape, dtype=bool)
         out[inside] = np.isfinite(self.values[row[inside], col[inside]])
         return out
