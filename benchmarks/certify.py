@@ -23,22 +23,30 @@ from verification.certify_recheck import l1_quad, pair_system
 TARGETS = {50: 1.0, 200: 10.0}
 
 
-def baseline(formation, cert, *, max_pairs: int, rng) -> tuple[float, int, int, float]:
-    """Seconds for all pairs (extrapolated if sampled), pairs, sampled, worst excess."""
+def baseline(formation, cert, *, max_pairs: int, budget_s: float,
+             rng) -> tuple[float, int, int, float]:
+    """Seconds for all pairs (extrapolated if sampled), pairs, sampled, worst excess.
+
+    Pairs are taken in random order until ``max_pairs`` or ``budget_s`` is reached.
+    """
     pairs = [(formation.index(name), formation.index(ch), bounds)
              for name, per in cert.data["l1_bounds"].items() for ch, bounds in per.items()]
-    sample = pairs if len(pairs) <= max_pairs else [
-        pairs[k] for k in rng.choice(len(pairs), max_pairs, replace=False)]
+    order = rng.permutation(len(pairs))
     horizon = float(cert.data["horizon_s"])
     worst = 0.0
+    done = 0
     t0 = time.perf_counter()
-    for i, j, (lo, up) in sample:
+    for k in order:
+        if done >= max_pairs or time.perf_counter() - t0 > budget_s:
+            break
+        i, j, (lo, up) = pairs[k]
+        done += 1
         A, b, c = pair_system(formation, i, j, "y")
         value, err = l1_quad(A, b, c, horizon, piece=1.0 / np.abs(np.linalg.eigvals(A)).max())
         # the certified interval must contain the quadrature value (up to its error)
         worst = max(worst, (value - err - up) / up, (lo - value - err) / lo)
     spent = time.perf_counter() - t0
-    return spent * len(pairs) / len(sample), len(pairs), len(sample), worst
+    return spent * len(pairs) / done, len(pairs), done, worst
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="skip the 200-robot chain (minutes: string instability)")
     parser.add_argument("--max-pairs", type=int, default=15,
                         help="pairs timed for the baseline before extrapolating")
+    parser.add_argument("--budget", type=float, default=60.0,
+                        help="seconds of baseline per case before extrapolating")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     print("| case | robots | exact s | pairs | baseline s | speedup | target | "
@@ -60,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             cert = certify(formation, "exact")
             exact_s = time.perf_counter() - t0
-            base_s, pairs, sampled, worst = baseline(formation, cert, max_pairs=args.max_pairs,
-                                                     rng=rng)
+            base_s, pairs, sampled, worst = baseline(
+                formation, cert, max_pairs=args.max_pairs, budget_s=args.budget, rng=rng)
             target = TARGETS.get(n)
             met = "-" if target is None else ("met" if exact_s <= target else "MISSED")
             note = "" if sampled == pairs else f" (from {sampled})"

@@ -130,7 +130,14 @@ class _Stepper:
     def __init__(self, phi, gam, rows, a2_rows, h: float, sup_exp: float) -> None:
         self.phi, self.gam, self.rows, self.a2_rows = phi, gam, rows, a2_rows
         self.h, self.sup_exp = h, sup_exp
-        self.stacked = scipy.sparse.vstack([rows, a2_rows, rows @ gam]).tocsr()
+        self.rows2 = scipy.sparse.vstack([rows, a2_rows]).tocsr()
+
+    def outputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``g = R x``, ``g'' = R A² x`` and ``∫_0^h g = R Γ x`` for every column of ``X``."""
+        G = self.rows2 @ X
+        nr = G.shape[0] // 2
+        # R (Γ X): Γ X is as sparse as Φ X, whereas R Γ fills in along deep paths
+        return G[:nr], G[nr:], self.rows @ (self.gam @ X)
 
     @classmethod
     def first(cls, A: np.ndarray, rows: np.ndarray, mask: np.ndarray, h: float) -> _Stepper:
@@ -194,10 +201,8 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
         horizon_max_s = 4000.0 / mu
 
     def evaluate(X: np.ndarray):
-        G = stepper.stacked @ X
-        g = G[:nr][ridx, cidx]
-        g2 = G[nr:2 * nr][ridx, cidx]
-        ds = G[2 * nr:][ridx, cidx]
+        G0, G2, DS = stepper.outputs(X)
+        g, g2, ds = G0[ridx, cidx], G2[ridx, cidx], DS[ridx, cidx]
         blocks = (X.reshape(m, 2, n) ** 2).sum(axis=1)
         pn = np.sqrt((row_path_s @ blocks)[ridx, cidx])
         return g, g2, ds, pn
@@ -267,7 +272,8 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
                 doublings += 1
                 _, g2_prev, ds_prev, _ = evaluate(X)
         if t >= next_check:
-            next_check += 1.0 / mu
+            # checks cost O(m·depth·n): space them geometrically once t >> 1/μ
+            next_check = t + max(1.0 / mu, 0.1 * t)
             tail = tail_bounds(X)
             if np.isfinite(tail).all():
                 tail_pairs = tail[ridx, cidx] * weights
