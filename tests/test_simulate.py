@@ -285,3 +285,26 @@ def test_random_worlds_feasible_runs_are_safe(seed, mode, model):
     r = simulate(sc)
     check_monitors_independently(r)
     assert r.flo.is_free(r.positions[:, r.leader_index]).all()
+
+
+def test_braking_argument_range_never_slows_the_formation(monkeypatch):
+    """With the required range, sensing changes nothing in open space: the run equals the
+    fully known one step for step. With much less (check bypassed) the formation must
+    slow down at the edge of its knowledge."""
+    import formopt.simulate as simmod
+    from formopt.scenario import SensorSettings
+
+    occ = np.zeros((60, 140), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    room = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    sc = pair_scenario("broadcast", "worst", grid=room, start=[1.5, 3.0], goal=[12.5, 3.0],
+                       duration_s=40.0, planner={"speed_max": 1.0})
+    known = simulate(sc)
+    need = required_sensor_range(sc, simmod.prepare(sc).extent_m)
+    sensed = simulate(dataclasses.replace(sc, sensor=SensorSettings(need)))
+    assert sensed.scans > 10 and sensed.known.mean() < 0.9
+    np.testing.assert_array_equal(sensed.positions, known.positions)
+    monkeypatch.setattr(simmod, "required_sensor_range", lambda *args: 0.0)
+    short = simulate(dataclasses.replace(sc, sensor=SensorSettings(0.4 * need)))
+    check_monitors_independently(short)
+    assert short.reached_goal and short.time_to_goal_s > known.time_to_goal_s + 1.0
