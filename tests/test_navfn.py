@@ -319,9 +319,10 @@ def test_corner_values_follow_the_rule_and_interpolant_is_continuous():
     assert np.isfinite(nf.filled).all()
     fin = np.isfinite(nf.values)
     np.testing.assert_array_equal(nf.filled[fin], nf.values[fin])
-    # the interpolant stays within half a cell diagonal of the cell values
+    # at a centre the interpolant is the mean of the corners, each a mean of the cell
+    # itself and cells whose path lengths differ from its by at most h, h and 2h: <= h
     xy = grid.cell_center(reach[:, 0], reach[:, 1])
-    assert np.max(np.abs(nf.value(xy) - nf.values[fin])) <= SQ2 * 0.5
+    assert np.max(np.abs(nf.value(xy) - nf.values[fin])) <= 0.5 + 1e-12
 
 
 def test_gradient_matches_finite_differences(room_nf):
