@@ -141,3 +141,12 @@ def test_leader_accel_bound_and_accel_definition():
         assert cert.accel_bound[0] == pytest.approx(0.5 + 0.02)
         # broadcast: every follower's total acceleration includes the feed-forward a_1
         assert min(cert.accel_bound[1:]) > 0.5
+
+
+def test_accel_bound_closed_form_critically_damped():
+    # v = S w with S = s²/(s+2)²: the measure δ - (4s+4)/(s+2)², and the impulse response
+    # of (4s+4)/(s+2)² is 4e^{-2t}(1-t), whose L1 norm is 1 + 2e^{-2}. Total commanded
+    # acceleration adds the broadcast feed-forward a_max = 0.5.
+    cert = certify(single_edge(4.0, 4.0, disturbance=1.0, accel_max=0.5))
+    true = 1.0 + 1.0 + 2 * math.exp(-2) + 0.5
+    assert true * (1 - 1e-9) <= cert.accel_bound[1] <= true * (1 + RTOL)

@@ -180,7 +180,8 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     anc, path = _structure(formation, f)
     mask = np.kron(anc[:, list(f)], np.ones((2, 2)))  # e^{At} is tree-structured
     a4_rows = np.linalg.norm(rows @ np.linalg.matrix_power(A, 4), axis=1)
-    row_path_s = scipy.sparse.csr_matrix(np.concatenate([path, np.eye(m)]))
+    # R A⁴ reads the whole path of the row's robot (A couples parents into children)
+    row_path_s = scipy.sparse.csr_matrix(np.concatenate([path, path]))
     nr = rows.shape[0]
     stepper = _Stepper.first(A, rows, mask, step / omega)
     h0 = stepper.h
@@ -195,7 +196,7 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     pinv = np.linalg.inv(P)
     log_dual_y_q = np.log(pinv[:, 0, 0]) - log_c
     kap = np.array([[formation.robots[i].kp, formation.robots[i].kd] for i in f])
-    dual_v = np.einsum("qa,qab,qb->q", kap, pinv, kap)
+    log_dual_v = np.log(np.einsum("qa,qab,qb->q", kap, pinv, kap)) - log_c
     path_sets = [np.nonzero(path[a])[0] for a in range(m)]
     if horizon_max_s is None:
         horizon_max_s = 4000.0 / mu
@@ -221,7 +222,8 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
             lx = _masked_logsumexp(log_x[q], sel)
             with np.errstate(over="ignore"):
                 out[a_row] = np.exp(0.5 * (ld + lx)) / mu
-        out[m:] = np.sqrt(dual_v[:, None] * qf) * anc / mu
+                # v_a reads block a only, but the decaying quantity is V on the same set
+                out[m + a_row] = np.exp(0.5 * (log_dual_v[a_row] + lx)) / mu * anc[a_row]
         return out
 
     X = B.copy()
