@@ -15,6 +15,7 @@ import formopt._octile as octile_module
 from formopt.cli import main
 from formopt.exceptions import InfeasibleError, MapError
 from formopt.grid import OccupancyGrid, load_map
+from formopt.navfn import NavigationFunction as navfn_cls
 from formopt.navfn import navigation_function, octile_distance
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -226,6 +227,52 @@ def test_no_local_minima_on_every_map(path, metric):
     assert _local_minima(nf, eight=metric == "octile") == 0
     assert nf.values[nf.goal_rc] == np.min(nf.values)
     assert np.isfinite(nf.values).sum() > 0.3 * nf.values.size
+
+
+def _interpolant_minima(nf) -> int:
+    """Grid vertices, outside the goal cell, that are a lowest corner of every reachable
+    cell around them: where a local minimum of the piecewise bilinear interpolant would
+    sit (a bilinear cell has its minimum at a corner, an edge at an end)."""
+    corners = nf.corners
+    ok = np.isfinite(nf.values)
+    rows, cols = ok.shape
+    lowest = np.stack([np.all([corners[k] <= corners[j] for j in range(4) if j != k], axis=0)
+                       for k in range(4)])
+    pad_ok = np.pad(ok, 1)
+    is_min = np.ones((rows + 1, cols + 1), bool)
+    touched = np.zeros((rows + 1, cols + 1), bool)
+    # vertex (i, j) is corner NE (3) of cell (i-1, j-1), NW (2) of (i-1, j), SE (1) of
+    # (i, j-1), SW (0) of (i, j)
+    for dr, dc, k in ((-1, -1, 3), (-1, 0, 2), (0, -1, 1), (0, 0, 0)):
+        cell_ok = pad_ok[1 + dr : 2 + dr + rows, 1 + dc : 2 + dc + cols]
+        cell_low = np.pad(lowest[k], 1, constant_values=True)[1 + dr : 2 + dr + rows,
+                                                               1 + dc : 2 + dc + cols]
+        is_min &= ~cell_ok | cell_low
+        touched |= cell_ok
+    is_min &= touched
+    r, c = nf.goal_rc
+    is_min[r : r + 2, c : c + 2] = False
+    return int(is_min.sum())
+
+
+@pytest.mark.parametrize("path", ALL_MAPS, ids=lambda p: p.name)
+def test_interpolant_has_no_local_minimum_outside_the_goal_cell(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(path)
+    cells = np.argwhere(~grid.occupied)
+    goal = grid.cell_center(*cells[len(cells) // 3])
+    for metric in ("octile", "euclidean"):
+        assert _interpolant_minima(navigation_function(grid, goal, metric=metric)) == 0
+
+
+def test_interpolant_minimum_detector_finds_a_planted_minimum():
+    grid = OccupancyGrid(np.zeros((5, 5), bool), 1.0)
+    nf = navigation_function(grid, (0.5, 0.5))
+    values = nf.values.copy()
+    values[2:4, 2:4] = -1.0  # a pit far from the goal (one cell would be averaged away)
+    planted = navfn_cls(values, nf.goal_xy, nf.metric, 1.0, (0.0, 0.0), nf.free)
+    assert _interpolant_minima(planted) >= 1
 
 
 # --- euclidean accuracy on a polygon with a known answer ---------------------------------
