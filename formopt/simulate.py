@@ -100,6 +100,11 @@ def prepare(scenario: Scenario) -> Setup:
                                      unknown=np.zeros(scenario.grid.shape, dtype=bool))
     flo = leader_obstacles(truth, regions, unknown_as_occupied=True)
     for name, xy in (("start", scenario.start), ("goal", scenario.goal)):
+        r, c = scenario.grid.cell_of(np.asarray(xy))
+        if bool(truth.occupied[r, c]):
+            raise InfeasibleError(
+                f"{name} {list(xy)} lies in an obstacle cell of the map; expected a free {name}"
+            )
         if not bool(flo.is_free(np.asarray(xy))):
             raise InfeasibleError(
                 f"{name} {list(xy)} lies in the formation-leader obstacle map (FLO): some "

@@ -206,9 +206,10 @@ def test_sensing_run_reveals_cells_and_keeps_maps_consistent():
 @pytest.mark.parametrize(
     ("over", "match"),
     [
-        ({"start": [0.0, 0.0]}, "start .* lies in the formation-leader obstacle map"),
-        ({"start": [-1.1, 0.0]}, "start .* lies in the formation-leader obstacle map"),
-        ({"goal": [1.1, 1.1]}, "goal .* lies in the formation-leader obstacle map"),
+        ({"start": [0.0, 0.0]}, "start .* lies in an obstacle cell"),
+        ({"start": [-1.1, 0.25]}, "start .* lies in the formation-leader obstacle map"),
+        ({"goal": [1.1, 1.35]}, "goal .* lies in the formation-leader obstacle map"),
+        ({"goal": [1.1, 1.1]}, "goal .* lies in an obstacle cell"),
         ({"sensor": {"range_m": 0.5}}, "range_m: the braking argument needs a range"),
         ({"planner": {"kp": 5.0}}, "accel_max"),
     ],
