@@ -96,7 +96,9 @@ def test_bad_input_is_one_line_and_exit_2(trap, capsys, old, new, match):
     import re
 
     _edit(trap, old, new)
-    assert main(["run", str(trap), "--json"]) == 2
+    out = trap.parent / "never"
+    assert main(["run", str(trap), "--json", "--out", str(out)]) == 2
+    assert not out.exists()  # nothing is created for a scenario that cannot run
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.count("\n") == 1 and "Traceback" not in captured.err

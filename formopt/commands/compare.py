@@ -108,11 +108,11 @@ def run(args: argparse.Namespace) -> int:
     from formopt.simulate import check_feasible, simulate
 
     scenario = load_scenario(args.scenario)
+    check_feasible(scenario)
     if args.out:
         out = output_dir(args.out, ("compare.json", "compare.png", "values.png"), args.force)
         for kind in PLANNERS:
             output_dir(out / kind, run_cmd.FILES, args.force)
-    check_feasible(scenario)
     results = {kind: simulate(scenario, planner_kind=kind, progress=True) for kind in PLANNERS}
     report = {"scenario": str(args.scenario), **compare(results)}
     if args.out:

@@ -119,9 +119,11 @@ def describe(summary: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Load, check feasibility, simulate, report; write outputs with ``--out``."""
     from formopt.scenario import load_scenario
-    from formopt.simulate import simulate
+    from formopt.simulate import check_feasible, simulate
 
     scenario = load_scenario(args.scenario)
+    # Fail on an infeasible scenario before creating any output directory.
+    check_feasible(scenario)
     names = FILES + (("run.gif",) if args.animate else ())
     out = output_dir(args.out, names, args.force) if args.out else None
     result = simulate(scenario, planner_kind=args.planner, progress=True)
