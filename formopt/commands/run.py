@@ -105,6 +105,10 @@ def describe(summary: dict) -> str:
     goal = (f"reached the goal in {summary['time_to_goal_s']:.2f} s"
             if summary["reached_goal"] else "did not reach the goal")
     s = summary["solve_ms"]
+    sensed = summary.get("sensor")
+    seen = (f"\nsensor {sensed['range_m']:g} m: {sensed['scans']} scans, "
+            f"{100 * sensed['known_fraction']:.0f} % of the map known at the end"
+            if sensed else "")
     return (
         f"{summary['planner']} planner: {goal}; path {summary['path_length_m']:.2f} m; "
         f"collisions {summary['collisions']}, UR violations {summary['ur_violations']}, "
@@ -112,7 +116,7 @@ def describe(summary: dict) -> str:
         f"{summary['min_clearance_m']:.3f} m\n"
         f"solve ms median {s['median']:.2f} / p95 {s['p95']:.2f} / max {s['max']:.2f}; "
         f"fallbacks {summary['fallbacks']}; {summary['simulated_s']:.1f} s simulated in "
-        f"{summary['wall_s']:.1f} s"
+        f"{summary['wall_s']:.1f} s" + seen
     )
 
 
