@@ -147,7 +147,7 @@ def bench_update(path: Path, places: int, repeat: int) -> None:
     goal_xy = grid.cell_center(*divmod(goal, grid.cols))
     nf = navigation_function(grid, goal_xy)
     rng = np.random.default_rng(2)
-    ratios = []
+    ratios, np_ratios = [], []
     for _ in range(places):
         while True:
             r0 = int(rng.integers(0, grid.rows - side))
@@ -162,18 +162,26 @@ def bench_update(path: Path, places: int, repeat: int) -> None:
             new_free = nf.free.copy()
             new_free[rr, cc] = value & free[rr, cc]
             t_up, up = _best(lambda f=new_free, n=nf, r=rr, c=cc: n.update(f, r, c), repeat)
+            t_up_np, up_np = _best(
+                lambda f=new_free, n=nf, r=rr, c=cc: _numpy_only(lambda: n.update(f, r, c)),
+                repeat,
+            )
+            assert np.array_equal(up.values, up_np.values)
             t_full, full = _best(
                 lambda f=new_free: navigation_function(grid, goal_xy, free=f), repeat
             )
             same = np.array_equal(up.values, full.values)
             assert same
             ratios.append(t_full / t_up)
+            np_ratios.append(t_full / t_up_np)
             print(f"warehouse update: 1 m² at rows {r0}-{r0 + side - 1}, cols {c0}-"
-                  f"{c0 + side - 1} {label:7s}  update {t_up:6.3f} s  recompute "
-                  f"{t_full:6.3f} s  speed-up {t_full / t_up:6.1f}x  equal: {same}")
+                  f"{c0 + side - 1} {label:7s}  update {t_up:6.3f} s (numpy loop "
+                  f"{t_up_np:6.3f} s)  recompute {t_full:6.3f} s  speed-up "
+                  f"{t_full / t_up:6.1f}x ({t_full / t_up_np:5.1f}x)  equal: {same}")
             nf = up
     print(f"warehouse update speed-up over recompute: median {np.median(ratios):.1f}x, "
-          f"worst {min(ratios):.1f}x")
+          f"worst {min(ratios):.1f}x; numpy loop update: median {np.median(np_ratios):.1f}x, "
+          f"worst {min(np_ratios):.1f}x")
 
 
 def main() -> None:
