@@ -255,20 +255,42 @@ def _pack_rows_strided(buf: np.ndarray, words: int) -> np.ndarray:
     for a kernel span of ``span`` rows, and more rows per word make ``words`` small
     against ``span``; the number of bits moved is the same.
     """
-    u = buf.reshape(8, words, buf.shape[1])
+    # Bytes hold 0 or 1, so shifting 8 of them at once as a 64-bit lane never carries a
+    # bit into the next byte (``words·cols`` is a multiple of 8 by construction).
+    u = buf.reshape(8, -1)
     out = u[0].copy()
+    o64 = out.view(np.uint64)
+    tmp = np.empty_like(o64)
     for j in range(1, 8):
-        out |= u[j] << np.uint8(j)
-    return out
+        np.left_shift(u[j].view(np.uint64), np.uint64(j), out=tmp)
+        o64 |= tmp
+    return out.reshape(words, buf.shape[1])
+
+
+_BYTE_LANES = np.uint64(0x0101010101010101)
 
 
 def _unpack_rows_strided(packed: np.ndarray) -> np.ndarray:
     """Inverse of :func:`_pack_rows_strided`: a bool array of ``8·words`` rows."""
     s, n = packed.shape
-    out = np.empty((8, s, n), dtype=np.uint8)
+    p64 = packed.reshape(-1).view(np.uint64)
+    out = np.empty((8, s * n), dtype=np.uint8)
     for j in range(8):
-        np.bitwise_and(packed >> np.uint8(j), np.uint8(1), out=out[j])
+        o64 = out[j].view(np.uint64)
+        np.right_shift(p64, np.uint64(j), out=o64)
+        o64 &= _BYTE_LANES
     return out.reshape(8 * s, n).view(bool)
+
+
+def _shift_bytes(x: np.ndarray, q: int, out: np.ndarray) -> None:
+    """``out = x >> q`` (``q > 0``) or ``x << -q`` per byte, 8 bytes per 64-bit operation."""
+    x64, o64 = x.reshape(-1).view(np.uint64), out.reshape(-1).view(np.uint64)
+    if q > 0:
+        np.right_shift(x64, np.uint64(q), out=o64)
+        o64 &= np.uint64((0xFF >> q) * 0x0101010101010101)
+    else:
+        np.left_shift(x64, np.uint64(-q), out=o64)
+        o64 &= np.uint64(((0xFF << -q) & 0xFF) * 0x0101010101010101)
 
 
 @functools.lru_cache(maxsize=64)
@@ -294,7 +316,10 @@ def _blocked_bits(
     if va1 <= va0 or vb1 <= vb0:
         return np.ones((rows, cols), dtype=bool)
     words = -(-rows // 8)
-    buf = np.zeros((8 * words, cols), dtype=np.uint8)
+    while (words * cols) % 8:  # whole 64-bit lanes for packing and shifting
+        words += 1
+    buf = np.empty((8 * words, cols), dtype=np.uint8)
+    buf[rows:] = 0
     if unknown is None:
         buf[:rows] = occupied
     else:
@@ -309,10 +334,8 @@ def _blocked_bits(
     for i, qv in enumerate(range(g0, g1 + 1)):
         if qv == 0:
             y3[i] = x
-        elif 0 < qv < 8:
-            np.right_shift(x, np.uint8(qv), out=y3[i])
-        elif -8 < qv < 0:
-            np.left_shift(x, np.uint8(-qv), out=y3[i])
+        elif -8 < qv < 8:
+            _shift_bytes(x, qv, y3[i])
     y = y3.reshape(-1, cols)
     base_row = g0 * words
     widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
