@@ -66,22 +66,31 @@ def random_map(seed: int, shape=(20, 20), density: float = 0.25):
     return occ, start, goal
 
 
-def dense_path(position, velocity, accel, duration_s, accel_max, samples=4000):
-    """Independent reference: the continuous plan densely sampled, (samples, 2).
+def dense_path(position, velocity, accel, duration_s, accel_max, samples=4000, period_s=0.1):
+    return dense_states(position, velocity, accel, duration_s, accel_max, samples, period_s)[0]
 
-    Constant ``accel`` for ``duration_s``, then braking at ``accel_max`` to rest, by the
-    closed forms of uniform acceleration (not the planner's code).
+
+def dense_states(position, velocity, accel, duration_s, accel_max, samples=4000,
+                 period_s=0.1):
+    """Independent reference: positions (samples, 2) and speeds of a plan, densely.
+
+    Constant ``accel`` for ``duration_s``, then uniform braking to rest over the fewest
+    whole periods ``k`` with ``s/(k·period) ≤ accel_max``, by the closed forms of uniform
+    acceleration (not the planner's code).
     """
     r0, v0, u = (np.asarray(x, dtype=float) for x in (position, velocity, accel))
     t = np.linspace(0.0, duration_s, samples // 2)[:, None]
     arc = r0 + v0 * t + 0.5 * u * t**2
+    arc_speed = np.hypot(*(v0 + u * t).T)
     r1, v1 = arc[-1], v0 + u * duration_s
     speed = float(np.hypot(*v1))
     if speed == 0.0:
-        return arc
-    tb = np.linspace(0.0, speed / accel_max, samples // 2)[:, None]
-    brake = r1 + v1 * tb - 0.5 * accel_max * (v1 / speed) * tb**2
-    return np.concatenate([arc, brake])
+        return arc, arc_speed
+    k = max(1, int(np.ceil(speed / (accel_max * period_s) - 1e-9)))
+    b = speed / (k * period_s)
+    tb = np.linspace(0.0, k * period_s, samples // 2)[:, None]
+    brake = r1 + v1 * tb - 0.5 * b * (v1 / speed) * tb**2
+    return np.concatenate([arc, brake]), np.concatenate([arc_speed, speed - b * tb[:, 0]])
 
 
 def test_builders_make_connected_cases():
@@ -93,5 +102,8 @@ def test_builders_make_connected_cases():
 
 def test_dense_path_matches_kinematics():
     pts = dense_path((0, 0), (1.0, 0.0), (0.0, 0.0), 0.1, 0.5)
-    # 0.1 m coasting, then 1²/(2·0.5) = 1 m of braking straight ahead.
+    # 0.1 m coasting, then 1 m/s braked uniformly over k = 20 periods: 1·2/2 = 1 m.
     assert np.allclose(pts[-1], (1.1, 0.0))
+    pts = dense_path((0, 0), (0.12, 0.0), (0.0, 0.0), 0.1, 0.5)
+    # 0.012 m coasting, then k = ceil(0.12/0.05) = 3 periods: 0.12·0.3/2 = 0.018 m.
+    assert np.allclose(pts[-1], (0.03, 0.0))

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_planner_cases import CONFIG, H, boxed, dense_path, maps, random_map, u_trap
+from test_planner_cases import (
+    CONFIG,
+    H,
+    boxed,
+    dense_path,
+    dense_states,
+    maps,
+    random_map,
+    u_trap,
+)
 
 from formopt.exceptions import InfeasibleError, ScenarioError
 from formopt.planner import (
@@ -250,28 +259,33 @@ def test_vdot_bound_is_sound_along_dense_arcs(seed):
     assert checked > 20
 
 
-def test_braking_decreases_v_when_consistent():
+def test_admitted_braking_decreases_v_along_dense_paths():
+    """Braking candidates (uniform deceleration to rest at a period's end) that the
+    check admits have V non-increasing at dense samples of their whole path."""
     occ, start, goal = u_trap()
     flo, nf = maps(occ, goal)
     prob = make_planner(CONFIG, flo, nf).problem
-    a = CONFIG.accel_max
+    a, dt = CONFIG.accel_max, CONFIG.control_period_s
     rng = np.random.default_rng(1)
     checked = 0
-    for _ in range(30):
+    for _ in range(60):
         p = np.array(start) + rng.uniform(-0.5, 0.5, 2)
         v = rng.uniform(-0.6, 0.6, 2)
-        u, tau = braking_command(v, a, CONFIG.control_period_s)
+        u, tau = braking_command(v, a, dt)
+        assert tau == dt and np.hypot(*u) <= a * (1 + 1e-12)
         ev = prob.evaluate(p, v, u[None, :], np.array([tau]))
-        if not ev.safe[0]:
+        if not ev.admissible[0]:
             continue
-        assert ev.admissible[0]  # braking is always admissible once its path is free
-        # V at dense samples of the straight braking path (speed by its closed form).
         s0 = float(np.hypot(*v))
-        tb = np.linspace(0.0, s0 / a, 3000)[:, None]
-        pts = p + v * tb - 0.5 * a * (v / s0) * tb**2
-        speed = s0 - a * tb[:, 0]
+        k = int(np.ceil(s0 / (a * dt) - 1e-9))
+        b = s0 / (k * dt)
+        assert np.isclose(np.hypot(*u), b, rtol=1e-12)
+        tb = np.linspace(0.0, k * dt, 3000)[:, None]
+        pts = p + v * tb - 0.5 * b * (v / s0) * tb**2
+        speed = s0 - b * tb[:, 0]
         values = 0.5 * speed**2 + 0.5 * CONFIG.kp * prob.cells.value(pts)
         assert np.all(np.diff(values) <= 1e-12)
+        assert np.allclose(ev.stop[0], pts[-1], atol=1e-12)
         checked += 1
     assert checked >= 10
     assert a >= 0.5 * CONFIG.kp * prob.cells.max_gradient_norm()
@@ -288,3 +302,27 @@ def test_rollout_values_never_increase_and_plans_are_exactly_checked():
                          CONFIG.accel_max)
         assert _brute_safe(flo, pts)
         assert plan.admissible >= 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_v_is_non_increasing_along_whole_admitted_plans(seed):
+    """For admitted candidates, V = ½‖ṙ‖² + (kp/2)NF at dense samples of the whole plan
+    (arc and braking, from closed forms) never increases."""
+    occ, start, goal = random_map(seed)
+    flo, nf = maps(occ, goal)
+    prob = Problem(CONFIG, flo, nf)
+    rng = np.random.default_rng(10 + seed)
+    checked = 0
+    for _ in range(15):
+        p = np.array(start) + rng.uniform(-0.2, 0.2, 2)
+        if not flo.is_free(p):
+            continue
+        v = rng.uniform(-0.5, 0.5, 2)
+        u = np.concatenate([rng.uniform(-0.6, 0.6, (150, 2)), [[0.0, 0.0]]])
+        ev = prob.evaluate(p, v, u)
+        for i in np.flatnonzero(ev.admissible):
+            pts, speed = dense_states(p, v, u[i], 0.1, CONFIG.accel_max, samples=1000)
+            values = 0.5 * speed**2 + 0.5 * CONFIG.kp * prob.cells.value(pts)
+            assert np.all(np.diff(values) <= 1e-12)
+            checked += 1
+    assert checked > 20

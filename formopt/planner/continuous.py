@@ -128,7 +128,9 @@ class ContinuousPlanner(DiscretePlanner):
         v1 = v0 + u * dt
         r1 = r0 + v0 * dt + 0.5 * u * dt**2
         speed = ca.sqrt(ca.dot(v1, v1) + _SMOOTH_SPEED**2)
-        stop_vec = v1 * speed / (2 * a)
+        # Uniform braking over k = ceil(s/(aΔt)) periods stops after s·kΔt/2; the smooth
+        # model uses kΔt ≈ s/a + Δt/2 (the exact check then scores the true stop).
+        stop_vec = v1 * (speed / a + dt / 2) / 2
         stop = r1 + stop_vec
         g = [ca.dot(u, u), ca.dot(v1, v1)]
         # Aim a little inside the disc and the speed bound: solvers meet constraints

@@ -22,9 +22,9 @@ class PlanStep:
     Attributes
     ----------
     accel : float (2,)
-        Leader acceleration, m/s²; apply it for ``accel_duration_s``, then 0 until the
-        next step (shorter than the period only when braking comes to rest early).
+        Leader acceleration, m/s², constant over the whole control period.
     accel_duration_s : float
+        Always the control period (plans brake to rest exactly at a period's end).
     plan_positions : float (K, 2)
         Samples of the whole checked continuous path (arc, then braking to rest).
     stop_position : float (2,)
@@ -157,10 +157,10 @@ class DiscretePlanner:
         if plan.admissible < 1:
             self._expected = None
             return
-        tau = plan.accel_duration_s
+        tau = self.config.control_period_s
         r = position + velocity * tau + 0.5 * plan.accel * tau**2
         v = velocity + plan.accel * tau
-        self._expected = (r + v * (self.config.control_period_s - tau), v)
+        self._expected = (r, v)
 
     # --- one step ----------------------------------------------------------------
     def candidates(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

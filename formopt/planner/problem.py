@@ -156,16 +156,31 @@ class CellNavigation:
         return np.where(inside, out, np.inf)
 
 
-def braking_command(velocity: np.ndarray, accel_max: float, period_s: float):
-    """The always-admissible continuation: brake at ``a_max`` to rest, then hold.
+def braking_periods(speed: np.ndarray, accel_max: float, period_s: float) -> np.ndarray:
+    """Whole control periods ``k`` of braking to rest: the fewest with ``s/(kΔt) ≤ a_max``.
 
-    Returns ``(accel (2,), duration_s)``; after ``duration_s`` the acceleration is 0.
+    The relative slack 1e-12 keeps ``s/(kΔt)`` within 1e-12 of ``a_max`` when ``s/(a Δt)``
+    is an integer up to rounding, and makes ``k`` drop by exactly one per period along a
+    braking (so a plan's continuation is the plan itself).
+    """
+    speed = np.asarray(speed, dtype=float)
+    k = np.ceil(speed / (accel_max * period_s * (1 + 1e-12)))
+    return np.where(speed > 0, np.maximum(k, 1.0), 0.0)
+
+
+def braking_command(velocity: np.ndarray, accel_max: float, period_s: float):
+    """The always-admissible continuation: keep braking, uniformly, to rest at a period end.
+
+    The deceleration is ``b = s/(kΔt) ≤ a_max`` with ``k`` from :func:`braking_periods`,
+    so every control period applies one constant acceleration. Returns
+    ``(accel (2,), duration_s)`` with ``duration_s = period_s``.
     """
     v = np.asarray(velocity, dtype=float)
     speed = float(np.hypot(v[0], v[1]))
     if speed == 0.0:
         return np.zeros(2), period_s
-    return -accel_max * v / speed, min(period_s, speed / accel_max)
+    k = float(braking_periods(np.array(speed), accel_max, period_s))
+    return -(speed / (k * period_s)) * v / speed, period_s
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,8 +227,9 @@ class Problem:
         self._rows, self._cols = blocked.shape
         a, v, dt = config.accel_max, config.speed_max, config.control_period_s
         self.arc_pieces = config.arc_pieces
-        # Braking pieces no longer than a cell at the largest stopping distance.
-        self.brake_pieces = int(np.clip(np.ceil(v * v / (2 * a) / h), 1, 48))
+        # Braking chords shorter than 0.9 cell at the longest stop: uniform braking from
+        # v over k = ceil(v/(aΔt)) periods covers v·kΔt/2 ≤ v(v + aΔt)/(2a).
+        self.brake_pieces = max(1, int(np.ceil(v * (v + a * dt) / (2 * a) / (0.9 * h))))
         self._vdot_tol = _VDOT_EPS * a * v
         self._box_eps = _BOX_EPS_CELLS * h
         self._dt = dt
@@ -335,7 +351,10 @@ class Problem:
         unorm = np.hypot(U[:, 0], U[:, 1])
         speed_ok = s1 <= cfg.speed_max * (1 + 1e-12)
         direction = v1 / np.where(s1 > 0, s1, 1.0)[:, None]
-        stop_len = s1 * s1 / (2 * a)
+        # Brake uniformly at b = s1/(kΔt) ≤ a_max, to rest at the end of a period.
+        periods = braking_periods(s1, a, self._dt)
+        decel = np.where(periods > 0, s1 / np.maximum(periods, 1.0) / self._dt, 0.0)
+        stop_len = 0.5 * s1 * periods * self._dt
         stop = r1 + direction * stop_len[:, None]
 
         # V̇ on the arc ≤ ṙ·u + (kp/2)·max_g g·ṙ: convex in t, so check both ends.
@@ -345,6 +364,8 @@ class Problem:
         vdot0 = U @ v0 + half_kp * self._support(v0[None, :], glo, ghi)[0]
         vdot1 = np.einsum("ij,ij->i", U, v1) + half_kp * self._support(v1, glo, ghi)
         vdot_ok = (vdot0 <= self._vdot_tol) & (vdot1 <= self._vdot_tol)
+        if trusted is not None:
+            vdot_ok = vdot_ok | trusted
 
         # The stop must be in a valid cell (the path check confirms it); inf elsewhere.
         value = half_kp * self.cells.value(stop)
@@ -357,7 +378,7 @@ class Problem:
             while pending.size:
                 idx, pending = pending[:chunk], pending[chunk:]
                 ok, nodes[idx] = self._path(r0, v0, U[idx], tau[idx], direction[idx],
-                                            stop_len[idx], unorm[idx])
+                                            stop_len[idx], unorm[idx], decel[idx])
                 if trusted is not None:
                     ok |= trusted[idx]
                 path_ok[idx] = ok
@@ -365,7 +386,7 @@ class Problem:
                     break
                 chunk *= 4
         else:
-            path_ok, nodes = self._path(r0, v0, U, tau, direction, stop_len, unorm)
+            path_ok, nodes = self._path(r0, v0, U, tau, direction, stop_len, unorm, decel)
             if trusted is not None:
                 path_ok |= trusted
         safe = speed_ok & path_ok
@@ -381,8 +402,8 @@ class Problem:
             nodes=nodes,
         )
 
-    def _path(self, r0, v0, U, tau, direction, stop_len, unorm):
-        """Exact path check of candidates: (ok (M,), path nodes (M, K, 2) in m)."""
+    def _path(self, r0, v0, U, tau, direction, stop_len, unorm, decel):
+        """Exact path check and braking ``V̇`` check: (ok (M,), path nodes (M, K, 2), m)."""
         ka, kb = self.arc_pieces, self.brake_pieces
         h = self.resolution_m
         origin = np.asarray(self.origin_xy)
@@ -397,8 +418,28 @@ class Problem:
         # A parabola leaves its chord by exactly ‖u‖·(τ/K)²/8 at most; braking is straight.
         grow = np.full((U.shape[0], ka + kb, 1), _BOX_EPS_CELLS)
         grow[:, :ka, 0] += (unorm * (tau / ka) ** 2 / (8 * h))[:, None]
-        ok = self._boxes_free_cells(lo - grow, hi + grow).all(axis=1)
-        return ok, cells * h + origin
+        lo -= grow
+        hi += grow
+        ok = self._boxes_free_cells(lo, hi).all(axis=1)
+        # Braking at b along d: V̇ = s·(−b + (kp/2)∇NF·d) ≤ 0 needs (kp/2)·max g·d ≤ b over
+        # the cells of the segment. Braking chords are shorter than a cell, so their
+        # boxes meet at most 2×2 cells: the four corner cells are all of them.
+        blo = np.floor(lo[:, ka:]).astype(np.int64)
+        bhi = np.floor(hi[:, ka:]).astype(np.int64)
+        rows, cols = self._rows, self._cols
+        worst = np.full(blo.shape[:2], -np.inf)
+        d = direction[:, None, :]
+        for cx in (blo[..., 0], bhi[..., 0]):
+            for cy in (blo[..., 1], bhi[..., 1]):
+                cc, rr = np.clip(cx, 0, cols - 1), np.clip(cy, 0, rows - 1)
+                glo = self.cells.grad_lo[:, rr, cc]
+                ghi = self.cells.grad_hi[:, rr, cc]
+                sup = (np.maximum(d[..., 0] * glo[0], d[..., 0] * ghi[0])
+                       + np.maximum(d[..., 1] * glo[1], d[..., 1] * ghi[1]))
+                worst = np.fmax(worst, np.nan_to_num(sup, nan=np.inf))
+        slack = _VDOT_EPS * self.config.accel_max
+        brake_ok = 0.5 * self.config.kp * worst.max(axis=1) <= decel + slack
+        return ok & brake_ok, cells * h + origin
 
     # --- values -----------------------------------------------------------------
     def clf(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
