@@ -10,7 +10,8 @@ unknown key is rejected by name)::
     formation = "triangle.toml"   # or an inline [formation] table with the same keys
     duration_s = 120.0
     dt_s = 0.01
-    goal_tolerance_m = 0.1        # optional: reached when |r - goal| and |v|·1 s are below
+    goal_tolerance_m = 0.1        # optional: reached when |ṙ| <= tol/s and the leader is
+                                  # within tol of the goal or in the goal's cell
 
     [planner]   kind, control_period_s, speed_max, kp (+ extra PlannerConfig fields)
     [disturbance]  model = "none" | "random" | "worst", seed = 0
@@ -191,7 +192,9 @@ class Scenario:
     certify_method : str
         Method of :func:`formopt.certify.certify` for the uncertainty regions.
     goal_tolerance_m : float
-        The goal counts as reached when ``|r - goal| <= tol`` and ``|ṙ| <= tol / 1 s``.
+        The goal counts as reached when ``|ṙ| <= tol / 1 s`` and the leader is within
+        ``tol`` of the goal or inside the goal's cell (where the NF has its minimum, so
+        the planner may stop anywhere in it).
     source : Path or None
         The scenario file, for messages.
     map_path : Path or None

@@ -407,6 +407,15 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     kp = scenario.planner.kp
     goal = np.asarray(scenario.goal)
     tol = scenario.goal_tolerance_m
+    goal_cell = tuple(int(v) for v in scenario.grid.cell_of(goal))
+
+    def at_goal(p: np.ndarray) -> bool:
+        # The NF is flat over the goal's cell (its minimum on the grid), so the CDWA may
+        # come to rest anywhere in that cell: it counts as the goal, as does the ball.
+        if float(np.linalg.norm(p - goal)) <= tol:
+            return True
+        return tuple(int(v) for v in scenario.grid.cell_of(p)) == goal_cell
+
     reached, t_goal = False, None
     bar = None
     if progress:
@@ -451,7 +460,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
                 act[-1] = act[-1] | sat
                 P, V = point_state(S, uni.offset_m)
             k += 1
-            if (np.linalg.norm(P[ld] - goal) <= tol and np.linalg.norm(V[ld]) <= tol):
+            if at_goal(P[ld]) and np.linalg.norm(V[ld]) <= tol:
                 reached, t_goal = True, round(k * dt, 9)
                 break
         if bar is not None:
