@@ -539,3 +539,58 @@ def test_direct_construction_validates():
         LeaderObstacleMap(grid, (Disc((0.0, 0.0), 0.0),), np.zeros((5, 4), dtype=bool))
     with pytest.raises(FormoptError):
         LeaderObstacleMap(grid, (), np.zeros((4, 5), dtype=bool))
+
+
+class _SquareRegion:
+    """An axis-aligned square region (half side ``s`` around ``center``): the Region
+    protocol with a non-disc shape. Kernel: per axis |shift·h − D| <= h + s."""
+
+    def __init__(self, center, s):
+        self.center, self.s = center, s
+
+    def cell_spans(self, h):
+        dx, dy = self.center
+        reach = h + self.s
+        drs = np.arange(int(np.ceil((dy - reach) / h)), int(np.floor((dy + reach) / h)) + 1)
+        lo = int(np.ceil((dx - reach) / h))
+        hi = int(np.floor((dx + reach) / h))
+        return CellSpans(drs, np.full(drs.size, lo), np.full(drs.size, hi))
+
+
+def test_custom_region_protocol_square_is_sound_and_exact():
+    rng = np.random.default_rng(11)
+    occ = rng.random((14, 16)) < 0.08
+    h = 0.25
+    grid = OccupancyGrid(occ, h, (0.3, -0.2))
+    sq = _SquareRegion((0.61, -0.37), 0.18)
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0), sq])
+    x0, x1, y0, y1 = grid.extent
+    occ_r, occ_c = np.nonzero(occ)
+    qx, qy = grid.origin_xy[0] + occ_c * h, grid.origin_xy[1] + occ_r * h
+
+    def unsafe_square(p):
+        # Closed square robot [p + D - s, p + D + s]^2 against closed obstacle squares.
+        cx, cy = p[:, :1] + sq.center[0], p[:, 1:] + sq.center[1]
+        hit = (cx - sq.s <= qx + h) & (cx + sq.s >= qx) & (cy - sq.s <= qy + h) & (cy + sq.s >= qy)
+        out = (cx[:, 0] - sq.s <= x0) | (cx[:, 0] + sq.s >= x1)
+        out |= (cy[:, 0] - sq.s <= y0) | (cy[:, 0] + sq.s >= y1)
+        return hit.any(axis=1) | out
+
+    disc_only = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0)]).blocked
+    u = np.concatenate([rng.random((60, 2)), [[0, 0], [0, 1], [1, 0], [1, 1]]])
+    for a in range(grid.rows):
+        for b in range(grid.cols):
+            pts = np.array(grid.origin_xy) + (np.array([b, a]) + u) * h
+            bad = unsafe_square(pts).any() | disc_only[a, b]
+            if not flo.blocked[a, b]:
+                assert not bad, (a, b)
+            elif not disc_only[a, b]:
+                # Blocked by the square: the cell corner nearest the offending side is a
+                # witness; sampling the corners and interior finds it for a box robot.
+                assert bad, (a, b)
+
+
+def test_offsets_larger_than_the_map_block_everything():
+    grid = OccupancyGrid(np.zeros((6, 6), dtype=bool), 1.0)
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0), Disc((7.0, 0.0), 0.1)])
+    assert flo.blocked.all() and not flo.is_free(grid.cell_center(3, 3))
