@@ -565,7 +565,11 @@ def leader_obstacles(
         raise MapError(f"flo: expected an OccupancyGrid, got {type(grid).__name__}")
     regs = _check_regions(regions)
     kernels = tuple(r.cell_spans(grid.resolution_m) for r in regs)
-    rows, cols = grid.shape
+    for r, k in zip(regs, kernels, strict=True):
+        if not isinstance(k, CellSpans):
+            raise FormoptError(
+                f"flo: {type(r).__name__}.cell_spans must return CellSpans, got {type(k).__name__}"
+            )
     unknown = grid.unknown if unknown_as_occupied else None
     blocked = _blocked_bits(grid.occupied, unknown, kernels)
     return _trusted(grid, regs, blocked, bool(unknown_as_occupied), kernels)
