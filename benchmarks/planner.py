@@ -24,6 +24,7 @@ from formopt.flo import Disc, leader_obstacles
 from formopt.grid import load_map
 from formopt.navfn import navigation_function
 from formopt.planner import CellNavigation, PlannerConfig, make_planner, rollout
+from formopt.planner.problem import braking_periods
 
 MAP = Path("/work/shared/data/ros/turtlebot3_world/map.yaml")
 
@@ -60,12 +61,25 @@ def loop_best(planner, position, velocity) -> float:
             best = max(best, max(wx * lx, wx * ux) + max(wy * ly, wy * uy))
         return best
 
-    def free_box(xa, ya, xb, yb):
+    def box_cells(xa, ya, xb, yb):
         for r in range(math.floor((ya - y0) / h), math.floor((yb - y0) / h) + 1):
             for c in range(math.floor((xa - x0) / h), math.floor((xb - x0) / h) + 1):
-                if not (0 <= r < rows and 0 <= c < cols and cells.valid[r, c]):
-                    return False
+                yield r, c
+
+    def free_box(xa, ya, xb, yb):
+        for r, c in box_cells(xa, ya, xb, yb):
+            if not (0 <= r < rows and 0 <= c < cols and cells.valid[r, c]):
+                return False
         return True
+
+    def climb(xa, ya, xb, yb, dx, dy):
+        """max g·d over the gradient rectangles of the box's (valid) cells."""
+        best = -math.inf
+        for r, c in box_cells(xa, ya, xb, yb):
+            lx, ly = cells.grad_lo[0, r, c], cells.grad_lo[1, r, c]
+            ux, uy = cells.grad_hi[0, r, c], cells.grad_hi[1, r, c]
+            best = max(best, max(dx * lx, dx * ux) + max(dy * ly, dy * uy))
+        return best
 
     best = math.inf
     ka, kb = prob.arc_pieces, prob.brake_pieces
@@ -86,7 +100,9 @@ def loop_best(planner, position, velocity) -> float:
             pts.append((position[0] + vx0 * t + 0.5 * ux * t * t,
                         position[1] + vy0 * t + 0.5 * uy * t * t))
         dx, dy = (v1x / s1, v1y / s1) if s1 > 0 else (0.0, 0.0)
-        stop = s1 * s1 / (2 * a)
+        k = max(1, math.ceil(s1 / (a * dt * (1 + 1e-12)))) if s1 > 0 else 0
+        decel = s1 / (k * dt) if k else 0.0
+        stop = 0.5 * s1 * k * dt
         for j in range(1, kb + 1):
             pts.append((pts[ka][0] + dx * stop * j / kb, pts[ka][1] + dy * stop * j / kb))
         grow_arc = math.hypot(ux, uy) * (tau / ka) ** 2 / 8 + eps
@@ -96,9 +112,12 @@ def loop_best(planner, position, velocity) -> float:
             for j in range(ka + kb):
                 g = grow_arc if j < ka else eps
                 (xa, ya), (xb, yb) = pts[j], pts[j + 1]
-                if not free_box(min(xa, xb) - g, min(ya, yb) - g,
-                                max(xa, xb) + g, max(ya, yb) + g):
+                box = (min(xa, xb) - g, min(ya, yb) - g, max(xa, xb) + g, max(ya, yb) + g)
+                if not free_box(*box):
                     ok = False
+                    break
+                if j >= ka and hk * climb(*box, dx, dy) > decel + 1e-9 * a:
+                    ok = False  # braking would climb V
                     break
         if ok:
             best = min(best, hk * float(cells.value(np.array(pts[-1]))))
@@ -123,7 +142,9 @@ def nlp_cpu(planner, states, plans):
         del plan
         ev = planner.evaluate(r, v)
         best = planner._best(ev, r)
-        p = np.concatenate([r, v, planner.hull_parameters(r, v).ravel(order="F")])
+        s1 = float(np.hypot(*ev.velocity_end[best]))
+        k0 = max(1.0, float(braking_periods(np.array(s1), a, planner.config.control_period_s)))
+        p = np.concatenate([r, v, [k0], planner.hull_parameters(r, v).ravel(order="F")])
         t0 = time.process_time()
         planner.solver(x0=ev.accel[best], p=p, lbx=-a, ubx=a, lbg=planner._lbg,
                        ubg=planner._ubg)

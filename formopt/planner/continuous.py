@@ -30,6 +30,7 @@ from scipy.spatial import ConvexHull, QhullError
 from formopt.exceptions import SolverError
 from formopt.planner.config import PlannerConfig
 from formopt.planner.discrete import DiscretePlanner, PlanStep, leader_state
+from formopt.planner.problem import braking_periods
 
 __all__ = ["ContinuousPlanner", "solver_options"]
 
@@ -37,7 +38,6 @@ _HULL_POINTS = 12  # fixed parameter slots for the gradient hull's vertices
 _ARC_SAMPLES = 2
 _BRAKE_SAMPLES = 8
 _CLEARANCE_CELLS = 0.75  # > 0.5: a centre-distance above h/2 keeps off blocked cells
-_SMOOTH_SPEED = 1e-6
 _VDOT_MARGIN = 1e-5
 _INSIDE = 1e-6  # m/s; makes ‖v1‖ differentiable at rest
 
@@ -122,15 +122,14 @@ class ContinuousPlanner(DiscretePlanner):
         clear_fun = _spline("clear", x0 + h / 2, y0 + h / 2, h, clear.T)
 
         u = ca.MX.sym("u", 2)
-        p = ca.MX.sym("p", 4 + 2 * _HULL_POINTS)
-        r0, v0 = p[0:2], p[2:4]
-        hull = ca.reshape(p[4:], 2, _HULL_POINTS)
+        p = ca.MX.sym("p", 5 + 2 * _HULL_POINTS)
+        r0, v0, periods = p[0:2], p[2:4], p[4]
+        hull = ca.reshape(p[5:], 2, _HULL_POINTS)
         v1 = v0 + u * dt
         r1 = r0 + v0 * dt + 0.5 * u * dt**2
-        speed = ca.sqrt(ca.dot(v1, v1) + _SMOOTH_SPEED**2)
-        # Uniform braking over k = ceil(s/(aΔt)) periods stops after s·kΔt/2; the smooth
-        # model uses kΔt ≈ s/a + Δt/2 (the exact check then scores the true stop).
-        stop_vec = v1 * (speed / a + dt / 2) / 2
+        # Uniform braking over k periods stops after s·kΔt/2. The NLP keeps the warm
+        # start's k (a parameter) and the speed band that gives it, so this is exact.
+        stop_vec = v1 * (periods * dt / 2)
         stop = r1 + stop_vec
         g = [ca.dot(u, u), ca.dot(v1, v1)]
         # Aim a little inside the disc and the speed bound: solvers meet constraints
@@ -201,8 +200,11 @@ class ContinuousPlanner(DiscretePlanner):
         ev = self.evaluate(position, velocity)
         best = self._best(ev, position)
         discrete_value = float(np.where(ev.admissible, ev.value, np.inf).min())
-        params = np.concatenate([position, velocity, self.hull_parameters(position, velocity)
-                                 .ravel(order="F")])
+        a, dt = self.config.accel_max, self.config.control_period_s
+        s1 = float(np.hypot(*ev.velocity_end[best]))
+        k0 = max(1.0, float(braking_periods(np.array(s1), a, dt)))
+        params = np.concatenate([position, velocity, [k0],
+                                 self.hull_parameters(position, velocity).ravel(order="F")])
         reason = ""
         nlp_s = float("nan")
         continuous_value = float("nan")
@@ -214,10 +216,15 @@ class ContinuousPlanner(DiscretePlanner):
             scale = _VDOT_MARGIN * self.config.accel_max
             ubg[2:2 + 2 * _HULL_POINTS:2] = -10 * scale * float(np.hypot(*velocity))
             ubg[3:3 + 2 * _HULL_POINTS:2] = -scale * self.config.speed_max
+            lbg = self._lbg.copy()
+            # The speed band (k0 - 1, k0]·aΔt keeps the braking periods at k0.
+            ubg[1] = min(ubg[1], (k0 * a * dt * (1 - _INSIDE)) ** 2)
+            if k0 >= 2:
+                lbg[1] = ((k0 - 1) * a * dt * (1 + _INSIDE)) ** 2
             t0 = time.perf_counter()
             try:
                 sol = self.solver(x0=ev.accel[best], p=params, lbx=-self.config.accel_max,
-                                  ubx=self.config.accel_max, lbg=self._lbg, ubg=ubg)
+                                  ubx=self.config.accel_max, lbg=lbg, ubg=ubg)
             finally:
                 nlp_s = time.perf_counter() - t0
             self.last_stats = dict(self.solver.stats())
