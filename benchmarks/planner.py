@@ -5,7 +5,8 @@ Usage: ``python benchmarks/planner.py [--steps N] [--baseline-states K]``
 * discrete: median ``step`` time (vectorised, pruned exact check), the full-check
   ``evaluate`` time, and a straightforward per-candidate Python loop doing the same
   checks (it must find the same best value: checked here);
-* continuous: per-solve median / p95 / max for IPOPT and SQP+OSQP, fallbacks, and the
+* continuous: per-solve (NLP alone, wall) median / p95 / max and whole-step wall and CPU
+  times for IPOPT and SQP+OSQP, fallbacks, and the
   fraction of steps whose NLP value is <= the discrete best.
 
 Absolute times depend on the machine's load; the ratios are the portable figures.
@@ -24,7 +25,6 @@ from formopt.flo import Disc, leader_obstacles
 from formopt.grid import load_map
 from formopt.navfn import navigation_function
 from formopt.planner import CellNavigation, PlannerConfig, make_planner, rollout
-from formopt.planner.problem import braking_periods
 
 MAP = Path("/work/shared/data/ros/turtlebot3_world/map.yaml")
 
@@ -134,24 +134,6 @@ def replay(planner, states):
     return plans, np.array(cpu)
 
 
-def nlp_cpu(planner, states, plans):
-    """CPU time of the NLP solve alone, re-run from the same warm starts."""
-    out = []
-    a = planner.config.accel_max
-    for (r, v), plan in zip(states, plans, strict=True):
-        del plan
-        ev = planner.evaluate(r, v)
-        best = planner._best(ev, r)
-        s1 = float(np.hypot(*ev.velocity_end[best]))
-        k0 = max(1.0, float(braking_periods(np.array(s1), a, planner.config.control_period_s)))
-        p = np.concatenate([r, v, [k0], planner.hull_parameters(r, v).ravel(order="F")])
-        t0 = time.process_time()
-        planner.solver(x0=ev.accel[best], p=p, lbx=-a, ubx=a, lbg=planner._lbg,
-                       ubg=planner._ubg)
-        out.append(time.process_time() - t0)
-    return np.array(out)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=400)
@@ -209,8 +191,6 @@ def main() -> None:
         plans, cpu = replay(cont, states)
         solve = np.array([p.solve_s for p in plans])
         nlp = np.array([p.nlp_s for p in plans])
-        ncpu = nlp_cpu(make_planner(PlannerConfig(kind="continuous", solver=solver, **kw),
-                                    flo, nf), states, plans)
         le = np.mean([p.continuous_value <= p.discrete_value for p in plans])
         reasons = {}
         for p in plans:
@@ -218,7 +198,6 @@ def main() -> None:
                 reasons[p.fallback_reason] = reasons.get(p.fallback_reason, 0) + 1
         print(f"continuous {solver}: NLP solve median {1e3 * med(nlp):.2f} ms, "
               f"p95 {1e3 * np.percentile(nlp, 95):.2f} ms, max {1e3 * nlp.max():.2f} ms; "
-              f"CPU median {1e3 * med(ncpu):.2f} ms, p95 {1e3 * np.percentile(ncpu, 95):.2f} ms; "
               f"whole step median {1e3 * med(solve):.2f} ms wall, {1e3 * med(cpu):.2f} ms CPU, "
               f"p95 {1e3 * np.percentile(solve, 95):.2f} ms wall; "
               f"ratio to discrete step {med(solve) / med(t_step):.1f}x; "
