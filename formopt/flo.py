@@ -480,11 +480,15 @@ class LeaderObstacleMap:
         new_grid: OccupancyGrid,
         changed_rows: np.ndarray,
         changed_cols: np.ndarray,
+        *,
+        verify: bool = False,
     ) -> LeaderObstacleMap:
         """FLO of ``new_grid``, which differs from :attr:`grid` only at the listed cells.
 
         Only leader cells whose kernel reaches a changed cell are recomputed; the result
-        equals :func:`leader_obstacles` on ``new_grid``.
+        equals :func:`leader_obstacles` on ``new_grid`` provided every changed cell is
+        listed. ``verify=True`` checks that over the whole grid (one comparison per
+        cell, about the cost of the update itself) and raises :class:`MapError` if not.
         """
         g = self.grid
         if (
@@ -511,6 +515,18 @@ class LeaderObstacleMap:
         rows, cols = g.shape
         if r.size and (r.min() < 0 or r.max() >= rows or c.min() < 0 or c.max() >= cols):
             raise MapError(f"flo update: changed cells must lie in the {rows} x {cols} grid")
+        if verify:
+            listed = np.zeros(g.shape, dtype=bool)
+            listed[r, c] = True
+            diff = g.occupied != new_grid.occupied
+            if self.unknown_as_occupied:
+                diff |= g.unknown != new_grid.unknown
+            missed = int(np.count_nonzero(diff & ~listed))
+            if missed:
+                raise MapError(
+                    f"flo update: expected every changed cell to be listed, "
+                    f"got {missed} changed cells not in the list"
+                )
         # Listed cells whose obstacle state did not change need no work (a sensor often
         # re-reads known cells); with none left the blocked array is shared, read-only.
         old_src, new_src = g.occupied[r, c], new_grid.occupied[r, c]

@@ -335,6 +335,18 @@ def test_update_ignores_listed_cells_that_did_not_change():
     assert same.blocked is flo.blocked and not same.blocked.flags.writeable
 
 
+def test_update_verify_catches_unlisted_changes():
+    grid = OccupancyGrid(np.zeros((8, 8), dtype=bool), 1.0)
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0)])
+    occ = np.zeros((8, 8), dtype=bool)
+    occ[2, 2] = occ[5, 5] = True
+    new = grid.with_cells(occ)
+    with pytest.raises(MapError):
+        flo.update(new, [2], [2], verify=True)
+    ok = flo.update(new, [2, 5], [2, 5], verify=True)
+    assert np.array_equal(ok.blocked, leader_obstacles(new, [Disc((0.0, 0.0), 0.0)]).blocked)
+
+
 def test_update_rejects_other_geometry():
     grid = OccupancyGrid(np.zeros((5, 5), dtype=bool), 1.0)
     flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.1)])
