@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from formopt.exceptions import FormoptError, MapError
 from formopt.grid import OccupancyGrid
@@ -299,6 +300,31 @@ def _sorted_lookups(kernels: tuple[CellSpans, ...]) -> tuple[tuple[int, int, int
     return tuple(sorted(g for k in kernels for g in k._lookups))
 
 
+@functools.lru_cache(maxsize=64)
+def _planes_by_level(
+    kernels: tuple[CellSpans, ...],
+) -> tuple[tuple[int, np.ndarray, np.ndarray], ...]:
+    """Every lookup of every kernel as ``(level, dr, col)`` arrays, one entry per level."""
+    j, d, c = [], [], []
+    for k in kernels:
+        w = k.hi - k.lo + 1
+        lev = np.array([int(v).bit_length() - 1 for v in w], dtype=np.int64)
+        j += [lev, lev]
+        d += [k.dr, k.dr]
+        c += [k.lo, k.hi - (1 << lev) + 1]
+    planes = np.unique(np.stack([np.concatenate(j), np.concatenate(d), np.concatenate(c)]), axis=1)
+    out = []
+    for level in np.unique(planes[0]).tolist():
+        sel = planes[0] == level
+        out.append((level, planes[1][sel], planes[2][sel]))
+    return tuple(out)
+
+
+# Below this many bytes per plane, gathering all planes of a level in one indexing call
+# beats one call per run: small windows (incremental updates) are call-bound.
+_GATHER_PLANE_BYTES = 16384
+
+
 def _blocked_bits(
     occupied: np.ndarray, unknown: np.ndarray | None, kernels: Sequence[CellSpans]
 ) -> np.ndarray:
@@ -356,6 +382,11 @@ def _blocked_bits(
     acc |= row_mask[:, None]
     win = acc[:, vb0:vb1]
     n = vb1 - vb0
+    if words * n <= _GATHER_PLANE_BYTES:
+        for level, dd, cc in _planes_by_level(tuple(kernels)):
+            view = sliding_window_view(tables[level], (words, n))
+            win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
+        return _unpack_rows_strided(acc)[:rows]
     tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
     for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
         t = tables[j]

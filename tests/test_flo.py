@@ -428,10 +428,15 @@ def test_outputs_are_frozen():
 # --- the packed path against the byte-wise one on larger maps --------------------------
 
 
+@pytest.mark.parametrize("gather", [True, False], ids=["gathered", "strided-runs"])
 @pytest.mark.parametrize("seed", range(4))
-def test_packed_path_equals_bytewise_on_multiword_maps(seed):
+def test_packed_path_equals_bytewise_on_multiword_maps(seed, gather, monkeypatch):
+    import formopt.flo as flo_module
     from formopt.flo import _blocked_bits
 
+    # Both ways of OR-ing the lookups: one gather per level (small planes) and one
+    # strided view per run (large planes).
+    monkeypatch.setattr(flo_module, "_GATHER_PLANE_BYTES", 1 << 30 if gather else 0)
     rng = np.random.default_rng(400 + seed)
     rows, cols = int(rng.integers(65, 300)), int(rng.integers(30, 200))
     occ = rng.random((rows, cols)) < 0.01
