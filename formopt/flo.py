@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from formopt.exceptions import FormoptError, MapError
 from formopt.grid import OccupancyGrid
@@ -376,15 +375,22 @@ def _blocked_bits(
     acc = np.zeros((words, cols), dtype=np.uint8)
     acc[:, :vb0] = 255
     acc[:, vb1:] = 255
-    bad = np.r_[0:va0, va1 : 8 * words]
-    row_mask = np.zeros(words, dtype=np.uint8)
-    np.bitwise_or.at(row_mask, bad % words, np.left_shift(1, bad // words).astype(np.uint8))
-    acc |= row_mask[:, None]
+    row = np.arange(8 * words).reshape(8, words)  # row[k, w] = leader row of bit k, byte w
+    bad = (row < va0) | (row >= va1)
+    acc |= (bad * (1 << np.arange(8))[:, None]).sum(axis=0).astype(np.uint8)[:, None]
     win = acc[:, vb0:vb1]
     n = vb1 - vb0
     if words * n <= _GATHER_PLANE_BYTES:
         for level, dd, cc in _planes_by_level(tuple(kernels)):
-            view = sliding_window_view(tables[level], (words, n))
+            t = tables[level]
+            s0, s1 = t.strides
+            # view[r, c] is the plane t[r : r + words, c : c + n] (a sliding window).
+            view = np.ndarray(
+                (t.shape[0] - words + 1, t.shape[1] - n + 1, words, n),
+                dtype=t.dtype,
+                buffer=t,
+                strides=(s0, s1, s0, s1),
+            )
             win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
         return _unpack_rows_strided(acc)[:rows]
     tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
