@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| method | max deviation / radius | max accel / accel_bound |")
     print("|---|---|---|")
     for m in METHODS:
-        print(f"| {m} | {worst[m][0]:.4f} | {worst[m][1]:.4f} |")
+        print(f"| {m} | {worst[m][0]:.6f} | {worst[m][1]:.6f} |")
     bad = any(v[0] > 1 or v[1] > 1 for v in worst.values()) or worst_witness > 1e-6
     print("EXCESS FOUND: a bug" if bad else "no excess found")
     return 1 if bad else 0

@@ -120,6 +120,18 @@ def _norm2_bound(M) -> float:
     return math.sqrt(float(absm.sum(0).max()) * float(absm.sum(1).max()))
 
 
+def _dense(M) -> np.ndarray:
+    return M.toarray() if scipy.sparse.issparse(M) else np.asarray(M)
+
+
+def _compact(M):
+    """CSR when sparse enough to pay off, else a dense array (BLAS beats CSR when dense)."""
+    dense = _dense(M)
+    if np.count_nonzero(dense) > 0.1 * dense.size:
+        return dense
+    return scipy.sparse.csr_matrix(dense)
+
+
 class _Stepper:
     """Exact one-step maps for a step ``h`` (tree-structured, stored sparse).
 
@@ -130,7 +142,7 @@ class _Stepper:
     def __init__(self, phi, gam, rows, a2_rows, h: float, sup_exp: float) -> None:
         self.phi, self.gam, self.rows, self.a2_rows = phi, gam, rows, a2_rows
         self.h, self.sup_exp = h, sup_exp
-        self.rows2 = scipy.sparse.vstack([rows, a2_rows]).tocsr()
+        self.rows2 = _compact(np.vstack([_dense(rows), _dense(a2_rows)]))
 
     def outputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``g = R x``, ``g'' = R A² x`` and ``∫_0^h g = R Γ x`` for every column of ``X``."""
@@ -143,13 +155,12 @@ class _Stepper:
     def first(cls, A: np.ndarray, rows: np.ndarray, mask: np.ndarray, h: float) -> _Stepper:
         phi = scipy.linalg.expm(A * h) * mask
         gam = np.linalg.solve(A, phi - np.eye(len(A))) * mask
-        sp = scipy.sparse.csr_matrix
-        return cls(sp(phi), sp(gam), sp(rows), sp(rows @ A @ A), h,
+        return cls(_compact(phi), _compact(gam), _compact(rows), _compact(rows @ A @ A), h,
                    math.exp(_norm2_bound(A) * h))
 
     def doubled(self) -> _Stepper:
         sup = self.sup_exp * max(1.0, _norm2_bound(self.phi))
-        return _Stepper((self.phi @ self.phi).tocsr(), (self.gam + self.phi @ self.gam).tocsr(),
+        return _Stepper(_compact(self.phi @ self.phi), _compact(self.gam + self.phi @ self.gam),
                         self.rows, self.a2_rows, 2 * self.h, sup)
 
 
@@ -181,7 +192,7 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     mask = np.kron(anc[:, list(f)], np.ones((2, 2)))  # e^{At} is tree-structured
     a4_rows = np.linalg.norm(rows @ np.linalg.matrix_power(A, 4), axis=1)
     # R A⁴ reads the whole path of the row's robot (A couples parents into children)
-    row_path_s = scipy.sparse.csr_matrix(np.concatenate([path, path]))
+    row_path_s = _compact(np.concatenate([path, path]))
     nr = rows.shape[0]
     stepper = _Stepper.first(A, rows, mask, step / omega)
     h0 = stepper.h
