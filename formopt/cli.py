@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 
 from formopt.exceptions import FormoptError
@@ -96,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``formopt`` console script."""
     args = build_parser().parse_args(argv)
+    # Warnings (e.g. an ignored map yaw) are one plain line, not a source excerpt.
+    warnings.formatwarning = lambda message, *_a, **_k: f"formopt: warning: {message}\n"
     try:
         module = importlib.import_module(f"formopt.commands.{args.command}")
         return int(module.run(args) or 0)
