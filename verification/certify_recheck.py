@@ -133,25 +133,49 @@ def pair_system(formation: Formation, i: int, j: int, output: str = "y"):
 
 def l1_quad(A: np.ndarray, b: np.ndarray, c: np.ndarray, horizon: float,
             piece: float) -> tuple[float, float]:
-    """``∫_0^horizon |cᵀe^{At}b| dt`` by adaptive quadrature on pieces; (value, error)."""
+    """``∫_0^horizon |cᵀe^{At}b| dt`` by adaptive quadrature between the zeros of ``g``.
+
+    ``g(t)`` is evaluated from its eigen-decomposition when that is well conditioned,
+    else from states stored on a fine grid (``e^{A dt}`` powers) advanced by a Taylor
+    series over less than one grid step (repeated poles: chains with equal gains).
+    Returns (value, quadrature error estimate).
+    """
     w, V = np.linalg.eig(A)
-    # Eigen-decomposition when well conditioned, else matrix exponentials (repeated poles).
+    norm_a = float(np.linalg.norm(A, 2))
+    dt = min(piece / 16, 0.5 / norm_a)
+    count = int(np.ceil(horizon / dt)) + 1
     if np.linalg.cond(V) < 1e6:
         left = c @ V
         right = np.linalg.solve(V, b)
 
         def g(t: float) -> float:
             return float(np.real(left @ (np.exp(w * t) * right)))
+
+        values = np.array([g(k * dt) for k in range(count)])
     else:
+        step = scipy.linalg.expm(A * dt)
+        states = np.empty((count, len(A)))
+        states[0] = b
+        for k in range(1, count):
+            states[k] = step @ states[k - 1]
+        values = states @ c
+
         def g(t: float) -> float:
-            return float(c @ scipy.linalg.expm(A * t) @ b)
+            k = min(int(t / dt), count - 1)
+            tau = t - k * dt
+            term, acc = states[k].copy(), states[k].copy()
+            for q in range(1, 30):  # ‖A τ‖ <= 0.5: 30 terms reach round-off
+                term = A @ term * (tau / q)
+                acc += term
+            return float(c @ acc)
+
+    grid = np.arange(count) * dt
     # |g| has kinks at the zeros of g, which fool quadrature error estimates: locate
-    # them (sign changes on a fine grid, refined by brentq) and integrate between them.
-    grid = np.linspace(0.0, horizon, int(np.ceil(horizon / piece * 16)) + 1)
-    values = np.array([g(t) for t in grid])
+    # them (sign changes on the grid, refined by brentq) and integrate between them.
     cuts = [0.0]
     for k in np.nonzero(values[:-1] * values[1:] < 0)[0]:
-        cuts.append(scipy.optimize.brentq(g, grid[k], grid[k + 1], xtol=1e-15))
+        if grid[k + 1] <= horizon:
+            cuts.append(scipy.optimize.brentq(g, grid[k], grid[k + 1], xtol=1e-15))
     cuts.append(horizon)
     fine = []
     for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
