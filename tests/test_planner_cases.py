@@ -11,8 +11,8 @@ from formopt.navfn import navigation_function
 from formopt.planner import PlannerConfig
 
 H = 0.1  # m, the cell side of every small test map
-# The tests' CLF weight: the octile NF's cell-wise bilinear gradient peaks near 2.2 at
-# obstacle corners, so kp = 0.8 keeps a_max = 1 >= (kp/2)·max‖∇NF‖ (consistency).
+# The tests' CLF weight. The consistency check needs only a_max >= (kp/2)·1 (the octile
+# NF's slope); kp = 0.8 also keeps braking at a_max V-decreasing on the interpolant (≤ 2.2).
 CONFIG = PlannerConfig(accel_max=1.0, kp=0.8, speed_max=1.0, control_period_s=0.1)
 
 

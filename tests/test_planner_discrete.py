@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from test_planner_cases import (
@@ -15,10 +17,14 @@ from test_planner_cases import (
 )
 
 from formopt.exceptions import InfeasibleError
+from formopt.flo import Disc, leader_obstacles
+from formopt.grid import load_map
+from formopt.navfn import navigation_function
 from formopt.planner import (
     DiscretePlanner,
     PlannerConfig,
     advance,
+    check_consistency,
     check_reachable,
     make_planner,
     rollout,
@@ -37,6 +43,35 @@ def _assert_guarantees(flo, planner, ro):
         pts = dense_path(ro.positions[k], ro.velocities[k], plan.accel,
                          plan.accel_duration_s, planner.config.accel_max, samples=400)
         assert flo.is_free(pts).all()
+
+
+# DESIGN.md's example: a_max = (kp/2)·1 exactly, for a path-length NF of slope 1.
+DESIGN = PlannerConfig(accel_max=0.5, kp=1.0, speed_max=1.0, control_period_s=0.1)
+
+
+def _turtlebot():
+    grid = load_map(Path(__file__).resolve().parent / "data/ros/turtlebot3_world/map.yaml")
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.15)])
+    goal = (2.0, 0.0)
+    return flo, navigation_function(grid, goal, free=flo.free), (-1.975, 0.025), goal
+
+
+@pytest.mark.parametrize("case", ["u_trap", "turtlebot3_world"])
+def test_design_kp_passes_and_keeps_every_guarantee(case):
+    """kp = 1, a_max = 0.5 pass the consistency check although the interpolant V uses is
+    steeper than 2·a_max/kp near walls; the run still has V non-increasing, stays out of
+    the FLO, has an admissible command at every step, and reaches the goal."""
+    if case == "u_trap":
+        occ, start, goal = u_trap()
+        flo, nf = maps(occ, goal)
+    else:
+        flo, nf, start, goal = _turtlebot()
+    check_consistency(DESIGN, nf, flo)
+    planner = make_planner(DESIGN, flo, nf)
+    assert planner.problem.cells.max_gradient_norm() > 1.7 > 2 * DESIGN.accel_max / DESIGN.kp
+    ro = rollout(planner, start, goal, 600, goal_tolerance_m=2 * nf.resolution_m)
+    _assert_guarantees(flo, planner, ro)
+    assert ro.reached
 
 
 def test_window_has_at_least_1000_candidates():

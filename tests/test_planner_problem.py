@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
 from test_planner_cases import (
@@ -16,6 +19,8 @@ from test_planner_cases import (
 )
 
 from formopt.exceptions import InfeasibleError, ScenarioError
+from formopt.grid import load_map
+from formopt.navfn import navigation_function
 from formopt.planner import (
     CellNavigation,
     PlannerConfig,
@@ -24,6 +29,7 @@ from formopt.planner import (
     check_consistency,
     check_reachable,
     make_planner,
+    nf_lipschitz,
     rollout,
 )
 
@@ -131,13 +137,82 @@ def test_value_outside_valid_cells_is_inf():
 def test_consistency_names_both_numbers():
     occ, _, goal = u_trap()
     flo, nf = maps(occ, goal)
-    g = CellNavigation.build(nf, flo).max_gradient_norm()
-    need = r"accel_max >= \(kp/2\)·max‖∇NF‖ = .*got accel_max = 0.5"
+    g = nf_lipschitz(nf.values, CellNavigation.build(nf, flo).valid, nf.resolution_m)
+    assert abs(g - 1.0) <= 1e-12  # octile: straight steps have slope exactly 1
+    need = (r"accel_max >= \(kp/2\)·G = 2 m/s² \(kp = 4, G = 1 .*largest admissible kp "
+            r"is 1\).*got accel_max = 0.5 m/s²")
     with pytest.raises(InfeasibleError, match=need):
-        check_consistency(PlannerConfig(accel_max=0.5, kp=1.0), nf, flo)
-    check_consistency(PlannerConfig(accel_max=0.5 * g * 1.0 + 1e-9, kp=1.0), nf, flo)
-    with pytest.raises(InfeasibleError):
-        make_planner(PlannerConfig(accel_max=0.5, kp=1.0), flo, nf)
+        check_consistency(PlannerConfig(accel_max=0.5, kp=4.0), nf, flo)
+    with pytest.raises(InfeasibleError, match=need):
+        make_planner(PlannerConfig(accel_max=0.5, kp=4.0), flo, nf)
+    # DESIGN.md's example: exactly a_max = (kp/2)·1, although the interpolant V uses is
+    # steeper than 2·a_max/kp near the walls.
+    check_consistency(PlannerConfig(accel_max=0.5, kp=1.0), nf, flo)
+    assert CellNavigation.build(nf, flo).max_gradient_norm() > 1.5
+    with pytest.raises(InfeasibleError, match="kp = 1.001"):
+        check_consistency(PlannerConfig(accel_max=0.5, kp=1.001), nf, flo)
+
+
+def _slow_lipschitz(values, valid, h):
+    """Brute force: every cell, every 8-neighbour, corner cutting tested cell by cell."""
+    rows, cols = values.shape
+    best = 0.0
+    for r in range(rows):
+        for c in range(cols):
+            if not valid[r, c]:
+                continue
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    rr, cc = r + dr, c + dc
+                    if (dr, dc) == (0, 0) or not (0 <= rr < rows and 0 <= cc < cols):
+                        continue
+                    if not valid[rr, cc] or (dr and dc and not (valid[r, cc] and valid[rr, c])):
+                        continue
+                    dist = h * (2**0.5 if dr and dc else 1.0)
+                    best = max(best, abs(values[rr, cc] - values[r, c]) / dist)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_nf_lipschitz_matches_brute_force(seed):
+    occ, _, goal = random_map(seed, shape=(16, 18))
+    flo, nf = maps(occ, goal)
+    rng = np.random.default_rng(seed)
+    valid = CellNavigation.build(nf, flo).valid
+    # Arbitrary values (not an NF) so that diagonal and corner-cutting moves matter.
+    values = np.where(valid, rng.uniform(0.0, 3.0, valid.shape), np.inf)
+    fast = nf_lipschitz(values, valid, 0.1)
+    assert fast == pytest.approx(_slow_lipschitz(values, valid, 0.1), rel=1e-14)
+    ref = _slow_lipschitz(nf.values, valid, 0.1)
+    assert nf_lipschitz(nf.values, valid, 0.1) == pytest.approx(ref, rel=1e-14)
+    assert 0.99 <= ref <= 1 + 1e-12
+    # A wall cell between two diagonal cells forbids their move: a huge jump across it
+    # does not count, while the same jump between edge neighbours does.
+    v = np.zeros((2, 2))
+    v[1, 1] = 100.0
+    cut = np.array([[True, False], [True, True]])
+    assert nf_lipschitz(v, cut, 1.0) == 100.0  # (1, 0)–(1, 1) is a straight move
+    cut = np.array([[True, False], [False, True]])
+    assert nf_lipschitz(v, cut, 1.0) == 0.0
+
+
+DATA = Path(__file__).resolve().parent / "data"
+
+
+@pytest.mark.parametrize("path", sorted(DATA.rglob("*.yaml")) + sorted(DATA.rglob("*.map")),
+                         ids=lambda p: p.name)
+def test_octile_nf_slope_is_at_most_one_on_every_map(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(path)
+    cells = np.argwhere(~grid.occupied)
+    goal = grid.cell_center(*cells[len(cells) // 3])
+    nf = navigation_function(grid, goal)
+    valid = CellNavigation.build(nf).valid
+    g = nf_lipschitz(nf.values, valid, nf.resolution_m)
+    assert 1 - 1e-12 <= g <= 1 + 1e-12
+    # The interpolant the planner scores is steeper: the old check's number.
+    assert CellNavigation.build(nf).max_gradient_norm() > 1.7
 
 
 def test_check_reachable_reasons():
@@ -326,3 +401,39 @@ def test_v_is_non_increasing_along_whole_admitted_plans(seed):
             assert np.all(np.diff(values) <= 1e-12)
             checked += 1
     assert checked > 20
+
+
+def test_braking_check_rejects_full_braking_that_climbs_a_steep_interpolant():
+    """With DESIGN's kp = 1, a_max = 0.5 the interpolant is steeper than 2·a_max/kp = 1
+    near the U's walls, so braking at exactly a_max can raise V there. The per-candidate
+    braking check (exact per-cell gradient bounds) must reject every such plan, whatever
+    the global condition says, and admit only plans whose V never increases."""
+    cfg = PlannerConfig(accel_max=0.5, kp=1.0, speed_max=1.0, control_period_s=0.1)
+    occ, _, goal = u_trap()
+    flo, nf = maps(occ, goal)
+    prob = make_planner(cfg, flo, nf).problem
+    a, dt = cfg.accel_max, cfg.control_period_s
+    rng = np.random.default_rng(0)
+    climbing = admitted = 0
+    for _ in range(1200):
+        p = rng.uniform([1.2, 1.0], [2.7, 3.0])  # around the U's walls and corners
+        if not flo.is_free(p):
+            continue
+        k = int(rng.integers(1, 6))
+        d = np.array([np.cos(th := rng.uniform(0, 2 * np.pi)), np.sin(th)])
+        s0 = k * a * dt  # braking lasts exactly k periods at b = a_max
+        u, tau = braking_command(s0 * d, a, dt)
+        b = float(np.hypot(*u))
+        assert b == pytest.approx(a, rel=1e-12)
+        tb = np.linspace(0.0, k * dt, 2000)[:, None]
+        pts = p + s0 * d * tb - 0.5 * b * d * tb**2
+        if not flo.is_free(pts).all():
+            continue
+        values = 0.5 * (s0 - b * tb[:, 0]) ** 2 + 0.5 * cfg.kp * prob.cells.value(pts)
+        climbs = np.diff(values).max() > 1e-9
+        ok = prob.evaluate(p, s0 * d, u[None, :], np.array([tau])).admissible[0]
+        assert not (ok and climbs)
+        climbing += climbs
+        admitted += ok
+    # Both kinds occur: the check is not vacuous, and it is not rejecting everything.
+    assert climbing >= 20 and admitted >= 200

@@ -20,6 +20,7 @@ from formopt.planner.problem import (
     braking_command,
     check_consistency,
     check_reachable,
+    nf_lipschitz,
 )
 from formopt.planner.rollout import Rollout, advance, rollout
 
@@ -40,6 +41,7 @@ __all__ = [
     "check_consistency",
     "check_reachable",
     "make_planner",
+    "nf_lipschitz",
     "rollout",
     "sample_window",
 ]
@@ -53,7 +55,8 @@ def make_planner(config: PlannerConfig, flo: Any, nf: Any) -> DiscretePlanner:
     Raises
     ------
     InfeasibleError
-        If ``a_max < (kp/2)·max‖∇NF‖`` (braking would not decrease ``V``).
+        If ``a_max < (kp/2)·G``, ``G`` the NF's slope on the cell graph
+        (:func:`nf_lipschitz`).
     """
     if config.kind == "classic":
         return ClassicPlanner(config, flo, nf)

@@ -7,8 +7,9 @@ candidates: the exact (sound) path check against the FLO, the speed bound, a sou
 
 The navigation function used for ``V`` is the *cell-wise bilinear* interpolant of the
 NF's cell values (:class:`CellNavigation`); its gradient over a cell is an axis-aligned
-rectangle spanned by four corner gradients, which makes the ``V̇`` bound exact and
-``max‖∇NF‖`` computable. See ``docs/theory/cdwa.md``.
+rectangle spanned by four corner gradients, which makes the ``V̇`` bound exact. The
+consistency check uses instead the NF's own slope between neighbouring cells
+(:func:`nf_lipschitz`). See ``docs/theory/cdwa.md``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ __all__ = [
     "braking_command",
     "check_consistency",
     "check_reachable",
+    "nf_lipschitz",
 ]
 
 # Boxes are grown by this fraction of a cell so that a point computed with rounding
@@ -37,6 +39,9 @@ _BOX_EPS_CELLS = 1e-9
 # V̇ ≤ 0 is tested against this multiple of a_max·v_max: rounding of the exact zero
 # of "brake while exactly consistent" must not reject the always-safe command.
 _VDOT_EPS = 1e-9
+# The NF's values are sums of many steps of h and h√2, so a slope that is exactly 1
+# (a straight step) comes out 1 ± ~1e-13: a_max = (kp/2)·1 must not be rejected for it.
+_SLOPE_ROUND = 1e-9
 
 
 def _valid_cells(nf: Any, flo: Any | None) -> np.ndarray:
@@ -456,17 +461,49 @@ class Problem:
         return self._clearance
 
 
+def nf_lipschitz(values: np.ndarray, valid: np.ndarray, resolution_m: float) -> float:
+    """Largest slope ``|v_j − v_k| / ‖c_j − c_k‖`` of the NF over legal 8-neighbour moves.
+
+    A move joins two valid cells (free in the FLO, finite NF); a diagonal one also needs
+    both cells it passes between to be valid (no corner cutting). An octile NF satisfies
+    Bellman's equation on a superset of these moves, so this is ≤ 1 for it.
+    """
+    v = np.where(valid, np.asarray(values, dtype=float), np.nan)
+    h = float(resolution_m)
+    best = 0.0
+    ok = np.asarray(valid, dtype=bool)
+    straight = ((np.abs(v[:, 1:] - v[:, :-1]), ok[:, 1:] & ok[:, :-1]),
+                (np.abs(v[1:, :] - v[:-1, :]), ok[1:, :] & ok[:-1, :]))
+    for diff, legal in straight:
+        if legal.any():
+            best = max(best, float(diff[legal].max()) / h)
+    # Both diagonals of a 2×2 block need all four cells valid.
+    block = ok[1:, 1:] & ok[:-1, :-1] & ok[1:, :-1] & ok[:-1, 1:]
+    if block.any():
+        d = np.maximum(np.abs(v[1:, 1:] - v[:-1, :-1]), np.abs(v[1:, :-1] - v[:-1, 1:]))
+        best = max(best, float(d[block].max()) / (h * np.sqrt(2.0)))
+    return best
+
+
 def check_consistency(
     config: PlannerConfig, nf: Any, flo: Any | None = None, *, cells: CellNavigation | None = None
 ) -> None:
-    """Raise InfeasibleError unless ``a_max ≥ (kp/2)·max‖∇NF‖`` (braking decreases V)."""
-    cells = CellNavigation.build(nf, flo) if cells is None else cells
-    g = cells.max_gradient_norm()
+    """Raise InfeasibleError unless ``a_max ≥ (kp/2)·G``.
+
+    ``G`` is the NF's own slope on the cell graph (:func:`nf_lipschitz`, ≈ 1 for a
+    path-length NF): the classical condition under which braking at ``a_max`` decreases
+    ``V``. Safety, ``V``'s monotonicity and the always-admissible command do not rest on
+    it (every candidate's ``V̇ ≤ 0`` is checked with the interpolant's exact gradient).
+    """
+    valid = _valid_cells(nf, flo) if cells is None else cells.valid
+    g = nf_lipschitz(np.asarray(nf.values, dtype=float), valid, float(nf.resolution_m))
     need = 0.5 * config.kp * g
-    if not config.accel_max >= need:
+    if not config.accel_max >= need * (1 - _SLOPE_ROUND):
+        kp_max = 2.0 * config.accel_max / g
         raise InfeasibleError(
-            f"planner: expected accel_max >= (kp/2)·max‖∇NF‖ = {need:.6g} m/s² "
-            f"(kp = {config.kp:g}, max‖∇NF‖ = {g:.6g}) so that braking decreases V, "
+            f"planner: expected accel_max >= (kp/2)·G = {need:.6g} m/s² "
+            f"(kp = {config.kp:g}, G = {g:.6g} the NF's largest slope between "
+            f"neighbouring free cells; the largest admissible kp is {kp_max:.6g}), "
             f"got accel_max = {config.accel_max:g} m/s²"
         )
 
