@@ -105,6 +105,21 @@ def test_bad_input_is_one_line_and_exit_2(trap, capsys, old, new, match):
     assert re.search(match, captured.err), captured.err
 
 
+def test_inconsistent_kp_is_rejected_naming_both_numbers(trap, capsys):
+    _edit(trap, "leader_accel_max = 1.0", "leader_accel_max = 0.5")
+    _edit(trap, "kp = 1.0", "kp = 4.0")
+    assert main(["run", str(trap), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    # a_max and (kp/2)·G, with G = 1 (the octile NF's slope), and the largest kp
+    assert "(kp/2)·G = 2 m/s²" in err and "got accel_max = 0.5 m/s²" in err
+    assert "kp = 4" in err and "G = 1 " in err and "largest admissible kp is 1)" in err
+    # DESIGN's kp = 1 with the same a_max runs.
+    _edit(trap, "kp = 4.0", "kp = 1.0")
+    assert main(["run", str(trap), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["reached_goal"]
+
+
 def test_goal_not_connected_exit_2(tmp_path, capsys):
     from formopt.grid import OccupancyGrid, save_npz
 
