@@ -174,9 +174,15 @@ def l1_quad(A: np.ndarray, b: np.ndarray, c: np.ndarray, horizon: float,
     # them (sign changes on the grid, refined by brentq) and integrate between them.
     cuts = [0.0]
     for k in np.nonzero(values[:-1] * values[1:] < 0)[0]:
-        if grid[k + 1] <= horizon:
-            cuts.append(scipy.optimize.brentq(g, grid[k], grid[k + 1], xtol=1e-15))
+        if grid[k + 1] > horizon:
+            continue
+        lo, hi = grid[k], grid[k + 1]
+        if g(lo) * g(hi) < 0:
+            cuts.append(scipy.optimize.brentq(g, lo, hi, xtol=1e-15))
+        else:  # a zero within rounding of a grid point: any cut point is valid
+            cuts.append(lo if abs(values[k]) < abs(values[k + 1]) else hi)
     cuts.append(horizon)
+    cuts = sorted(set(cuts))
     fine = []
     for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
         pieces = max(1, int(np.ceil((hi - lo) / piece)))
