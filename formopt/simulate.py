@@ -91,7 +91,7 @@ def prepare(scenario: Scenario) -> Setup:
     from formopt.certify import certify
     from formopt.flo import leader_obstacles, regions_from_certificate
     from formopt.navfn import navigation_function
-    from formopt.planner import check_consistency
+    from formopt.planner import check_consistency, check_reachable
 
     cert = certify(_planning_formation(scenario), method=scenario.certify_method)
     regions = tuple(regions_from_certificate(cert))
@@ -125,16 +125,20 @@ def prepare(scenario: Scenario) -> Setup:
                 f"(braking distance + one control period's travel + formation extent "
                 f"{extent:.3f} m + 2 cells), got {scenario.sensor.range_m:g} m"
             )
-    check_consistency(_planner_config(scenario, scenario.planner.kind), nf)
+    # The planner's own definitions (closed cells, its valid cells, 4-connectivity), so
+    # that what passes here is what the planner can start from and stop at.
+    check_reachable(flo, nf, scenario.start, scenario.goal)
+    check_consistency(_planner_config(scenario, scenario.planner.kind), nf, flo)
     return Setup(cert, regions, flo, nf, extent)
 
 
 def check_feasible(scenario: Scenario) -> None:
     """Raise :class:`InfeasibleError` if the scenario cannot be run as posed.
 
-    Checks, on the true map: start and goal outside the FLO; goal connected to the start
-    in the FLO's free space; the sensor range against the braking argument; the
-    planner's consistency (``a_max >= (kp/2) max‖∇NF‖``).
+    Checks, on the true map: start and goal outside the FLO, also off the boundary of
+    its cells (:func:`formopt.planner.check_reachable`); goal connected to the start in
+    the FLO's free space; the sensor range against the braking argument; the planner's
+    consistency (``a_max >= (kp/2)·G``, :func:`formopt.planner.check_consistency`).
     """
     prepare(scenario)
 
@@ -163,7 +167,7 @@ class SimulationResult:
     actuator_violation: np.ndarray   # (steps, n) bool
     control_t: np.ndarray            # (control_steps,)
     leader_accel: np.ndarray         # (control_steps, 2)
-    leader_values: np.ndarray        # V(x(t)) of the leader's state, final NF (control_steps,)
+    leader_values: np.ndarray        # planner's CLF V(x) at each control instant (control_steps,)
     leader_plan_values: np.ndarray   # V at rest of the applied plan (control_steps,)
     discrete_values: np.ndarray      # best discrete candidate's V (control_steps,)
     solve_s: np.ndarray              # (control_steps,)
@@ -295,19 +299,6 @@ class _Maps:
         return True
 
 
-def _values(samples: list[tuple[np.ndarray, float]], nf: Any, kp: float) -> np.ndarray:
-    """``V = ½‖ṙ‖² + (kp/2) NF(r)`` at the control instants, with the final NF.
-
-    With a sensor this is the value on the final map (one interpolant for the whole
-    run instead of one per map update); without, it is the planner's NF.
-    """
-    if not samples:
-        return np.zeros(0)
-    pts = np.array([p for p, _ in samples])
-    kin = np.array([e for _, e in samples])
-    return kin + 0.5 * kp * np.asarray(nf.value(pts), dtype=float).reshape(-1)
-
-
 def simulate(scenario: Scenario, *, planner_kind: str | None = None,
              progress: bool = False) -> SimulationResult:
     """Run the scenario in closed loop.
@@ -404,7 +395,6 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     planner = make_planner(_planner_config(scenario, kind), maps.flo, maps.nf)
 
     ctl_t, ctl_a, vals, dvals, solve, fb, cand, adm, plans, vnow = ([] for _ in range(10))
-    kp = scenario.planner.kp
     goal = np.asarray(scenario.goal)
     tol = scenario.goal_tolerance_m
     goal_cell = tuple(int(v) for v in scenario.grid.cell_of(goal))
@@ -439,7 +429,8 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         a = np.asarray(step.accel, dtype=float).reshape(2)
         a_over = float(np.linalg.norm(a)) > a_max * (1 + ACCEL_TOLERANCE)
         ctl_t.append(k * dt)
-        vnow.append((P[ld].copy(), 0.5 * float(V[ld] @ V[ld])))
+        # The planner's own CLF on its current maps: what its V̇ ≤ 0 check guarantees.
+        vnow.append(float(planner.problem.clf(P[ld], V[ld])))
         ctl_a.append(a)
         vals.append(float(step.value))
         dvals.append(float(step.discrete_value))
@@ -492,7 +483,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         actuator_violation=np.array(act),
         control_t=np.array(ctl_t),
         leader_accel=np.array(ctl_a).reshape(-1, 2),
-        leader_values=_values(vnow, maps.nf, kp),
+        leader_values=np.array(vnow, dtype=float),
         leader_plan_values=np.array(vals),
         discrete_values=np.array(dvals),
         solve_s=np.array(solve),

@@ -142,6 +142,18 @@ def check_monitors_independently(result, accel_tol=1e-9):
     assert DESIGN_KEYS <= set(s)
 
 
+def _planner_clf(r):
+    """``½‖ṙ‖² + (kp/2)·NF`` of the leader at the control instants, on the run's maps,
+    from the recorded states and a fresh cell-wise interpolant (not the run's planner)."""
+    from formopt.planner import CellNavigation
+
+    idx = np.rint(r.control_t / r.scenario.dt_s).astype(int)
+    p = r.positions[idx, r.leader_index]
+    v = r.velocities[idx, r.leader_index]
+    cells = CellNavigation.build(r.nf, r.flo)
+    return 0.5 * (v**2).sum(-1) + 0.5 * r.scenario.planner.kp * cells.value(p)
+
+
 @pytest.mark.parametrize("mode", ["follow", "broadcast"])
 @pytest.mark.parametrize("model", ["none", "random", "worst"])
 def test_certified_runs_are_safe_on_a_shared_map(mode, model):
@@ -150,6 +162,10 @@ def test_certified_runs_are_safe_on_a_shared_map(mode, model):
     assert r.reached_goal and r.time_to_goal_s is not None
     # V never increases between control steps (braking continuation, Thm 3.1 argument)
     assert np.all(np.diff(r.leader_plan_values) <= 1e-9)
+    # The monitored V is the planner's CLF, recomputed here from the states.
+    expected = _planner_clf(r)
+    np.testing.assert_allclose(r.leader_values, expected, rtol=1e-12, atol=1e-12)
+    assert np.all(np.diff(r.leader_values) <= 1e-9 * np.abs(r.leader_values[:-1]) + 1e-12)
     leader_free = r.flo.is_free(r.positions[:, r.leader_index])
     assert leader_free.all(), "the leader entered the FLO"
 
@@ -218,6 +234,43 @@ def test_infeasible_scenarios_are_rejected_before_simulating(over, match):
     with pytest.raises(InfeasibleError, match=match) as info:
         check_feasible(pair_scenario(**over))
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("name", ["start", "goal"])
+def test_start_or_goal_on_a_flo_cell_boundary_is_rejected(name, monkeypatch):
+    """A point on the left edge of a free cell whose left neighbour is in the FLO: its own
+    cell is free, but the closed FLO cell contains it, so no plan can start or end there."""
+    import formopt.planner
+    from formopt.simulate import prepare
+
+    sc = pair_scenario("broadcast", "none")
+    setup = prepare(sc)
+    blocked = setup.true_flo.blocked
+    reach = np.isfinite(setup.true_nf.values) & ~blocked
+    rows, cols = np.nonzero(blocked[:, :-1] & reach[:, 1:])
+    r, c = rows[len(rows) // 2], cols[len(cols) // 2] + 1  # the free cell
+    h = sc.grid.resolution_m
+    x0, y0 = sc.grid.origin_xy
+    x = x0 + c * h
+    while np.floor((x - x0) / h) < c:  # rounding: step onto the free cell's side
+        x = np.nextafter(x, np.inf)
+    edge = [float(x), y0 + (r + 0.5) * h]
+    assert tuple(sc.grid.cell_of(np.asarray(edge))) == (r, c) and reach[r, c]
+    bad = pair_scenario("broadcast", "none", **{name: edge})
+    with pytest.raises(InfeasibleError, match=f"{name} .* formation-leader obstacle map"):
+        check_feasible(bad)
+    # The planner's own closed-cell test rejects it too, and prepare() runs it on the
+    # true maps with the scenario's start and goal.
+    with pytest.raises(InfeasibleError, match=f"{name} .* on the boundary of a FLO cell"):
+        formopt.planner.check_reachable(setup.true_flo, setup.true_nf,
+                                        *((edge, sc.goal) if name == "start" else
+                                          (sc.start, edge)))
+    seen = []
+    real = formopt.planner.check_reachable
+    monkeypatch.setattr(formopt.planner, "check_reachable",
+                        lambda *a: seen.append(a) or real(*a))
+    prepare(sc)
+    assert len(seen) == 1 and seen[0][2] == sc.start and seen[0][3] == sc.goal
 
 
 def test_disconnected_goal_is_rejected():

@@ -532,7 +532,10 @@ def check_reachable(flo: Any, nf: Any, start: Any, goal: Any) -> None:
             raise InfeasibleError(f"planner: {name} {tuple(xy)} lies outside the map")
         free = np.asarray(flo.free, dtype=bool)
         if not free[r0 : r1 + 1, c0 : c1 + 1].all():
-            raise InfeasibleError(f"planner: {name} {tuple(xy)} lies in the FLO")
+            raise InfeasibleError(
+                f"planner: {name} {tuple(xy)} lies in the FLO or on the boundary of a FLO "
+                f"cell (cells are closed); expected a {name} inside free cells"
+            )
         if not valid[r0 : r1 + 1, c0 : c1 + 1].all():
             raise InfeasibleError(
                 f"planner: {name} {tuple(xy)} has no finite navigation function "
