@@ -120,7 +120,7 @@ dt_s = 0.01
 kind = "discrete"
 control_period_s = 0.1
 speed_max = 1.0
-kp = 0.4              # CLF weight: (kp/2)·max‖∇NF‖ must not exceed leader_accel_max
+kp = 1.0              # CLF weight (DESIGN default): a_max >= (kp/2)·G, G = 1 for octile
 
 [disturbance]
 model = "none"        # the paper's simulation sets the disturbances to zero
