@@ -212,11 +212,13 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     if horizon_max_s is None:
         horizon_max_s = 4000.0 / mu
 
+    flat = ridx * n + cidx
+
     def evaluate(X: np.ndarray):
         G0, G2, DS = stepper.outputs(X)
-        g, g2, ds = G0[ridx, cidx], G2[ridx, cidx], DS[ridx, cidx]
+        g, g2, ds = G0.take(flat), G2.take(flat), DS.take(flat)
         blocks = (X.reshape(m, 2, n) ** 2).sum(axis=1)
-        pn = np.sqrt((row_path_s @ blocks)[ridx, cidx])
+        pn = np.sqrt(np.asarray(row_path_s @ blocks).take(flat))
         return g, g2, ds, pn
 
     def tail_bounds(X: np.ndarray) -> np.ndarray:
@@ -286,7 +288,7 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
                 _, g2_prev, ds_prev, _ = evaluate(X)
         if t >= next_check:
             # checks cost O(m·depth·n): space them geometrically once t >> 1/μ
-            next_check = t + max(1.0 / mu, 0.1 * t)
+            next_check = t + max(1.0 / mu, 0.25 * t)
             tail = tail_bounds(X)
             if np.isfinite(tail).all():
                 tail_pairs = tail[ridx, cidx] * weights
