@@ -502,7 +502,7 @@ def check_consistency(
         kp_max = 2.0 * config.accel_max / g
         raise InfeasibleError(
             f"planner: expected accel_max >= (kp/2)·G = {need:.6g} m/s² "
-            f"(kp = {config.kp:g}, G = {g:.6g} the NF's largest slope between "
+            f"(kp = {config.kp:g}, G = {g:.6g} is the NF's largest slope between "
             f"neighbouring free cells; the largest admissible kp is {kp_max:.6g}), "
             f"got accel_max = {config.accel_max:g} m/s²"
         )
