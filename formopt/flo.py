@@ -414,28 +414,74 @@ def _blocked_bits(
     return _unpack_rows_strided(acc)[:rows]
 
 
+@functools.lru_cache(maxsize=64)
+def _window_plan(
+    kernels: tuple[CellSpans, ...],
+) -> tuple[tuple[int, int, int, int], tuple[tuple[int, np.ndarray, np.ndarray], ...]]:
+    """Extent and every lookup per level, rows and columns relative to the extent's corner."""
+    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
+    levels = tuple((lev, dd - dr_min, cc - lo_min) for lev, dd, cc in _planes_by_level(kernels))
+    return (dr_min, dr_max, lo_min, hi_max), levels
+
+
 def _blocked_window(
     occupied: np.ndarray,
     unknown: np.ndarray | None,
-    kernels: Sequence[CellSpans],
+    kernels: tuple[CellSpans, ...],
     a0: int,
     a1: int,
     b0: int,
     b1: int,
 ) -> np.ndarray:
-    """:func:`_blocked_bits` restricted to leader cells ``a0:a1, b0:b1``.
+    """:func:`_blocked_bits` restricted to leader cells ``a0:a1, b0:b1``, all of whose
+    kernels stay on the map (the caller clips the box; cells outside are always blocked).
 
-    Runs on the window of source cells those leader cells can see: a leader cell of the
-    box whose kernel stays on the map sees only window cells, and one whose kernel leaves
-    the map also leaves the window, so both get the whole-map answer.
+    Packs only the leader rows, not the source rows they read: leader row
+    ``a0 + k·W + w`` is bit ``k`` of byte row ``w``, and byte row ``j`` of the table holds
+    source rows ``a0 + dr_min + k·W + j``, so kernel row ``dr`` is table rows
+    ``dr - dr_min + w``. A few calls per table level, independent of the kernels' rows:
+    small windows are bound by NumPy call overhead, not by work.
     """
-    rows, cols = occupied.shape
-    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
-    r0, r1 = max(0, min(a0, a0 + dr_min)), min(rows, max(a1, a1 + dr_max))
-    c0, c1 = max(0, min(b0, b0 + lo_min)), min(cols, max(b1, b1 + hi_max))
-    unk = None if unknown is None else unknown[r0:r1, c0:c1]
-    sub = _blocked_bits(occupied[r0:r1, c0:c1], unk, kernels)
-    return sub[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0]
+    (dr_min, dr_max, lo_min, hi_max), levels = _window_plan(kernels)
+    na, nb = a1 - a0, b1 - b0
+    w = -(-na // 8)
+    nz = w + dr_max - dr_min
+    ncol = nb + hi_max - lo_min
+    s0, cs = a0 + dr_min, b0 + lo_min
+    nsrc = min(7 * w + nz, occupied.shape[0] - s0)  # rows past the map stay 0
+    # Whole 64-bit lanes per row, so 8 bytes shift at once (each byte holds 0 or 1).
+    src = np.zeros((7 * w + nz, -(-ncol // 8) * 8), dtype=np.uint8)
+    sv = src[:nsrc, :ncol].view(bool)
+    box = np.s_[s0 : s0 + nsrc, cs : cs + ncol]
+    if unknown is None:
+        sv[...] = occupied[box]
+    else:
+        np.logical_or(occupied[box], unknown[box], out=sv)
+    s64 = src.view(np.uint64)
+    z64 = s64[:nz].copy()
+    tmp = np.empty_like(z64)
+    for k in range(1, 8):
+        np.left_shift(s64[k * w : k * w + nz], np.uint64(k), out=tmp)
+        z64 |= tmp
+    # Sparse table level by level; a level only needs the columns its lookups can reach.
+    t = z64.view(np.uint8)[:, :ncol]
+    acc = np.zeros((w, nb), dtype=np.uint8)
+    level = 0
+    for lev, dd, cc in levels:
+        while level < lev:
+            t = t[:, : -(1 << level)] | t[:, 1 << level :]
+            level += 1
+        st0, st1 = t.strides
+        # view[r, c] is the plane t[r : r + w, c : c + nb] (a sliding window).
+        view = np.ndarray(
+            (t.shape[0] - w + 1, t.shape[1] - nb + 1, w, nb),
+            dtype=np.uint8,
+            buffer=t,
+            strides=(st0, st1, st0, st1),
+        )
+        acc |= np.bitwise_or.reduce(view[dd, cc], axis=0)
+    out = np.unpackbits(acc[None], axis=0, count=8, bitorder="little").reshape(8 * w, nb)
+    return out[:na].view(bool)
 
 
 def _check_regions(regions: Sequence[Region]) -> tuple[Region, ...]:
@@ -582,6 +628,9 @@ class LeaderObstacleMap:
         # (r, c) iff a is in r - [dr_min, dr_max] and b in c - [lo_min, hi_max].
         a0, a1 = max(0, int(r.min()) - dr_max), min(rows, int(r.max()) - dr_min + 1)
         b0, b1 = max(0, int(c.min()) - hi_max), min(cols, int(c.max()) - lo_min + 1)
+        # Leader cells whose kernel leaves the map are blocked on every map: keep them.
+        a0, a1 = max(a0, -dr_min), min(a1, rows - dr_max)
+        b0, b1 = max(b0, -lo_min), min(b1, cols - hi_max)
         blocked = self.blocked.copy()
         if a1 > a0 and b1 > b0:
             unknown = new_grid.unknown if self.unknown_as_occupied else None

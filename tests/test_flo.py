@@ -611,3 +611,52 @@ def test_offsets_larger_than_the_map_block_everything():
     grid = OccupancyGrid(np.zeros((6, 6), dtype=bool), 1.0)
     flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.0), Disc((7.0, 0.0), 0.1)])
     assert flo.blocked.all() and not flo.is_free(grid.cell_center(3, 3))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_update_window_equals_bytewise_on_random_boxes(seed):
+    """The update's window code on boxes anywhere (edges, corners, 1-cell, whole map)."""
+    from formopt.flo import _blocked_window
+
+    rng = np.random.default_rng(700 + seed)
+    rows, cols = int(rng.integers(40, 160)), int(rng.integers(40, 160))
+    occ = rng.random((rows, cols)) < 0.02
+    unk = (rng.random((rows, cols)) < 0.01) & ~occ
+    h = 0.05
+    discs = [Disc((0.0, 0.0), float(rng.uniform(0, 0.2)))] + [
+        Disc((float(rng.uniform(-1.5, 1.5)), float(rng.uniform(-1.5, 1.5))), rng.uniform(0, 0.4))
+        for _ in range(int(rng.integers(1, 4)))
+    ]
+    ks = tuple(d.cell_spans(h) for d in discs)
+    dr_min, dr_max, lo_min, hi_max = _extent(ks)
+    va0, va1, vb0, vb1 = -dr_min, rows - dr_max, -lo_min, cols - hi_max
+    if va1 <= va0 or vb1 <= vb0:
+        pytest.skip("formation wider than the map")
+    # The caller clips the box to leader cells whose kernels stay on the map.
+    corner = (max(va0, va1 - 9), va1, vb0, min(vb1, vb0 + 17))
+    boxes = [(va0, va1, vb0, vb1), (va0, va0 + 1, vb1 - 1, vb1), corner]
+    for _ in range(12):
+        a0, b0 = int(rng.integers(va0, va1)), int(rng.integers(vb0, vb1))
+        a1, b1 = int(rng.integers(a0 + 1, va1 + 1)), int(rng.integers(b0 + 1, vb1 + 1))
+        boxes.append((a0, a1, b0, b1))
+    for a0, a1, b0, b1 in boxes:
+        for u in (unk, None):
+            got = _blocked_window(occ, u, ks, a0, a1, b0, b1)
+            assert np.array_equal(got, _blocked_box(occ, u, ks, a0, a1, b0, b1))
+
+
+def test_update_with_changes_at_every_edge_equals_recompute():
+    """Changes in the corners and along the edges, where the update box is clipped."""
+    rng = np.random.default_rng(11)
+    occ = rng.random((90, 130)) < 0.03
+    grid = OccupancyGrid(occ, 0.05, (0.0, 0.0))
+    discs = [Disc((0.0, 0.0), 0.1), Disc((-1.0, 0.6), 0.25), Disc((0.4, -1.2), 0.15)]
+    flo = leader_obstacles(grid, discs)
+    for r0, c0 in [(0, 0), (0, 125), (85, 0), (85, 125), (40, 0), (0, 60), (85, 60), (40, 125)]:
+        occ = np.array(grid.occupied)
+        occ[r0 : r0 + 5, c0 : c0 + 5] = ~occ[r0 : r0 + 5, c0 : c0 + 5]
+        new = grid.with_cells(occ)
+        rr, cc = np.mgrid[r0 : r0 + 5, c0 : c0 + 5]
+        flo = flo.update(new, rr.ravel(), cc.ravel())
+        grid = new
+        assert np.array_equal(flo.blocked, leader_obstacles(grid, discs).blocked)
