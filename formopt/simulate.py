@@ -93,6 +93,17 @@ def prepare(scenario: Scenario) -> Setup:
     from formopt.navfn import navigation_function
     from formopt.planner import check_consistency, check_reachable
 
+    leader = scenario.formation.leader
+    if leader.disturbance > 0 and scenario.disturbance.model != "none":
+        # The planner brakes the leader open loop: a disturbance on the leader itself can
+        # hold off its braking indefinitely (a creep the FLO does not cover), so such a
+        # run could not be certified. Refuse rather than report an unsafe run as planned.
+        raise InfeasibleError(
+            f"robot {leader.name!r}: the leader's disturbance {leader.disturbance:g} m/s² "
+            f"with [disturbance] model {scenario.disturbance.model!r} is not covered by the "
+            f"closed-loop guarantee (the planner does not reject disturbances on the leader); "
+            f"expected disturbance = 0 for the leader, or model 'none'"
+        )
     cert = certify(_planning_formation(scenario), method=scenario.certify_method)
     regions = tuple(regions_from_certificate(cert))
     extent = max(math.hypot(*r.center) + r.radius for r in regions)
