@@ -150,3 +150,79 @@ def test_accel_bound_closed_form_critically_damped():
     cert = certify(single_edge(4.0, 4.0, disturbance=1.0, accel_max=0.5))
     true = 1.0 + 1.0 + 2 * math.exp(-2) + 0.5
     assert true * (1 - 1e-9) <= cert.accel_bound[1] <= true * (1 + RTOL)
+
+
+def _repeated_gains(f, seed: int):
+    """``f`` with each follower's gains drawn from a pool of three (signatures repeat)."""
+    rng = np.random.default_rng(seed)
+    pool = [(2.0, 1.5), (4.0, 4.0), (1.0, 1.0)]
+    robots = [f.robots[0]] + [replace(r, kp=pool[k][0], kd=pool[k][1])
+                              for r, k in zip(f.robots[1:], rng.integers(0, 3, f.n - 1),
+                                              strict=True)]
+    return replace(f, robots=tuple(robots))
+
+
+@pytest.mark.parametrize("case", ["chain", "tree-follow", "tree-broadcast"])
+def test_shared_signatures_agree_with_per_pair_computation(case):
+    from formopt.certify.exact import l1_norms
+
+    if case == "chain":
+        f = chain(12)
+    else:
+        f = _repeated_gains(random_tree(16, 4, mode=case.split("-")[1]), 2)
+    shared = l1_norms(f, share=True)
+    alone = l1_norms(f, share=False)
+    assert shared["shared"] and not alone["shared"]
+    assert shared["responses"] < alone["responses"]
+    m = f.n - 1
+    if case == "chain":
+        # one response per (entry kind, depth below the entry): 2 (n - 1)
+        assert shared["responses"] == 2 * m
+    same = alone["upper"] > 0
+    assert np.array_equal(same, shared["upper"] > 0)
+    # identical quantities sampled on the same grid: equal up to rounding
+    assert shared["horizon"] == alone["horizon"]
+    np.testing.assert_allclose(shared["lower"][same], alone["lower"][same], rtol=1e-12)
+    # both are proven upper bounds of the same L1 norms (their tails may differ)
+    assert np.all(shared["lower"][same] <= alone["upper"][same] * (1 + 1e-12))
+    assert np.all(alone["lower"][same] <= shared["upper"][same] * (1 + 1e-12))
+    np.testing.assert_allclose(shared["upper"][same], alone["upper"][same], rtol=1e-4)
+    a, b = certify(f), certify_exact_alone(f)
+    np.testing.assert_allclose(a.radius, b.radius, rtol=RTOL)
+    np.testing.assert_allclose(a.lower_bound, b.lower_bound, rtol=1e-12)
+    if case == "chain":
+        # the same switching times, re-indexed: the very same bang-bang witness
+        assert a.data["witness"] == b.data["witness"]
+
+
+def certify_exact_alone(f):
+    from formopt.certify.exact import certify_exact
+
+    return certify_exact(f, share=False)
+
+
+def test_shared_witness_reaches_lower_bound_in_closed_loop():
+    from formopt.certify.exact import certify_exact
+    from verification.falsify import ClosedLoop, witness_inputs
+
+    f = _repeated_gains(random_tree(6, 8, mode="follow"), 0)
+    cert = certify_exact(f, share=True)
+    assert cert.data["shared_responses"]
+    loop = ClosedLoop(f)
+    rng = np.random.default_rng(0)
+    for i in range(1, f.n):
+        times, inputs = witness_inputs(f, cert, f.names[i], rng)
+        final = np.linalg.norm(loop.final_deviation(times, inputs)[i])
+        assert final == pytest.approx(cert.lower_bound[i], rel=1e-9)
+
+
+@pytest.mark.parametrize("kp,kd", [(4.0, 1.0), (0.5, 1.2)])
+def test_shared_closed_forms_on_equal_gain_chain(kp, kd):
+    # every edge has the same gains: y of the first follower is still the single edge
+    from formopt.certify.exact import certify_exact
+
+    f = chain(4, kp=kp, kd=kd, disturbance=0.3, mode="broadcast")
+    f = replace(f, robots=(replace(f.robots[0], disturbance=0.0),) + f.robots[1:])
+    cert = certify_exact(f, share=True)
+    assert cert.data["shared_responses"]
+    assert_brackets(cert, 1, 0.3 * coth_l1(kp, kd))

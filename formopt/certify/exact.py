@@ -21,6 +21,7 @@ negligible and the step is refined until radius and witness agree within ``rtol`
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -42,12 +43,182 @@ _STEP = 0.1        # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
 _DOUBLE = 0.5      # double h once 2 h * (frequency left in the response) <= _DOUBLE * _STEP
 
 
-def _edge_blocks(formation: Formation, followers: tuple[int, ...]) -> list[np.ndarray]:
-    out = []
-    for i in followers:
+@dataclass(frozen=True)
+class _Edges:
+    """A forest of PD edges driven by input columns: the real tree or its signature trie.
+
+    Edge ``q`` has gains ``(kp[q], kd[q])`` and parent edge ``parent[q]`` (``-1``: its
+    parent is the leader, or the trie's virtual root). ``B`` is ``(2M, C)``; ``reach[q, c]``
+    says column ``c`` drives edge ``q``. Outputs: ``y`` of an edge sums ``e`` over its
+    path to a root, ``v`` is ``-kp e - kd ė`` (feed-through excluded).
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    parent: np.ndarray
+    B: np.ndarray
+    reach: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return len(self.kp)
+
+    def path(self) -> np.ndarray:
+        """``path[a, q]``: edge ``q`` is edge ``a`` or one of its ancestors."""
+        M = self.size
+        out = np.zeros((M, M))
+        for a in range(M):
+            q = a
+            while q != -1:
+                out[a, q] = 1.0
+                q = int(self.parent[q])
+        return out
+
+    def matrix(self) -> np.ndarray:
+        M = self.size
+        A = np.zeros((2 * M, 2 * M))
+        for q in range(M):
+            A[2 * q, 2 * q + 1] = 1.0
+            A[2 * q + 1, 2 * q] = -self.kp[q]
+            A[2 * q + 1, 2 * q + 1] = -self.kd[q]
+            p = int(self.parent[q])
+            if p != -1:
+                # -v_p = kp_p e_p + kd_p ė_p - w_p (w_p is in B)
+                A[2 * q + 1, 2 * p] += self.kp[p]
+                A[2 * q + 1, 2 * p + 1] += self.kd[p]
+        return A
+
+    def rows(self, path: np.ndarray) -> np.ndarray:
+        M = self.size
+        y = np.zeros((M, 2 * M))
+        y[:, 0::2] = path
+        v = np.zeros((M, 2 * M))
+        v[np.arange(M), 2 * np.arange(M)] = -self.kp
+        v[np.arange(M), 2 * np.arange(M) + 1] = -self.kd
+        return np.concatenate([y, v])
+
+
+def _edge_blocks(kp: np.ndarray, kd: np.ndarray) -> list[np.ndarray]:
+    return [np.array([[0.0, 1.0], [-a, -b]]) for a, b in zip(kp, kd, strict=True)]
+
+
+def _cascade(edges: _Edges):
+    blocks = _edge_blocks(edges.kp, edges.kd)
+    alphas = [-max(np.linalg.eigvals(a).real) for a in blocks]
+    mu = 0.6 * min(alphas)
+    P = np.empty((len(blocks), 2, 2))
+    for q, a in enumerate(blocks):
+        p = scipy.linalg.solve_continuous_lyapunov((a + mu * np.eye(2)).T, -np.eye(2))
+        P[q] = 0.5 * (p + p.T)
+        if np.linalg.eigvalsh(P[q])[0] <= 0:
+            raise CertificationError("exact: edge Lyapunov equation has no positive solution")
+    parent = edges.parent
+    nchild = np.bincount(parent[parent >= 0], minlength=edges.size)
+    depth = np.zeros(edges.size, dtype=int)
+    for q in range(edges.size):
+        p = int(parent[q])
+        while p != -1:
+            depth[q] += 1
+            p = int(parent[p])
+    log_c = np.zeros(edges.size)
+    for q in np.argsort(depth, kind="stable"):
+        p = int(parent[q])
+        if p == -1:
+            continue
+        kappa2 = edges.kp[p] ** 2 + edges.kd[p] ** 2
+        pb2 = float(P[q][0, 1] ** 2 + P[q][1, 1] ** 2)
+        log_c[q] = log_c[p] - math.log(4.0 * kappa2 * pb2 * int(nchild[p]))
+    return P, log_c, mu
+
+
+def _tree_edges(formation: Formation, model: ErrorModel) -> _Edges:
+    """The formation's followers as edges, one input column per robot."""
+    f = model.followers
+    pos = {i: q for q, i in enumerate(f)}
+    parents = formation.parent_indices
+    parent = np.array([pos.get(parents[i], -1) for i in f], dtype=int)
+    reach = np.zeros((len(f), formation.n))  # robot j is follower q or an ancestor
+    for q, i in enumerate(f):
+        j = i
+        while j != -1:
+            reach[q, j] = 1.0
+            j = parents[j]
+    kp = np.array([formation.robots[i].kp for i in f], dtype=float)
+    kd = np.array([formation.robots[i].kd for i in f], dtype=float)
+    return _Edges(kp, kd, parent, model.B, reach)
+
+
+def _signatures(formation: Formation, model: ErrorModel):
+    """The trie of gain signatures and the signature of every (follower, channel) pair.
+
+    With only channel ``j`` active, ``y_j = G_j w_j`` and below ``j`` each child ``c``
+    obeys ``y_c = H_c y_p`` (``G = 1/(s² + kd s + kp)``, ``H = (kd s + kp) G``): the
+    response of ``y_i`` depends only on the gains from ``j``'s edge down to ``i``. The
+    leader's channel enters ``-G_c`` at each child ``c`` of the leader, then the same
+    recursion. So the signature is (kind, ordered gains from the entry edge to ``i``),
+    compared with exact float equality; signatures sharing a prefix share the prefix's
+    states, which makes them a trie. All tries are driven by ONE input column (their
+    states are disjoint), so the whole computation is one impulse response.
+
+    Returns
+    -------
+    edges : _Edges
+        The trie, one column.
+    sig : ndarray, (m, n) int
+        Trie node of each (follower q, channel j) pair, ``-1`` if ``j`` does not reach q.
+    """
+    f = model.followers
+    pos = {i: q for q, i in enumerate(f)}
+    parents = formation.parent_indices
+    leader = formation.leader_index
+    n, m = formation.n, len(f)
+    sig = -np.ones((m, n), dtype=int)
+    nodes: dict[tuple, int] = {}
+    kp: list[float] = []
+    kd: list[float] = []
+    parent: list[int] = []
+    entry: list[str] = []
+
+    def node(key: tuple, par: int, gains: tuple[float, float], kind: str) -> int:
+        s = nodes.get(key)
+        if s is None:
+            s = nodes[key] = len(kp)
+            kp.append(gains[0])
+            kd.append(gains[1])
+            parent.append(par)
+            entry.append(kind)
+        return s
+
+    for i in formation.topological_order():
+        p = parents[i]
+        if p == -1:
+            continue
+        q = pos[i]
         r = formation.robots[i]
-        out.append(np.array([[0.0, 1.0], [-r.kp, -r.kd]]))
-    return out
+        gains = (float(r.kp), float(r.kd))
+        j = i
+        while j != -1:
+            if j == i:
+                s = node(("F", gains), -1, gains, "F")
+            elif j == leader and p == leader:
+                s = node(("L", gains), -1, gains, "L")
+            else:
+                ps = int(sig[pos[p], j])
+                s = node((ps, gains), ps, gains, "")
+            sig[q, j] = s
+            j = parents[j]
+    M = len(kp)
+    B = np.zeros((2 * M, 1))
+    par = np.array(parent, dtype=int)
+    for s in range(M):
+        if entry[s] == "F":
+            B[2 * s + 1, 0] += 1.0
+        elif entry[s] == "L":
+            B[2 * s + 1, 0] -= 1.0
+        if par[s] != -1 and entry[par[s]] == "F":
+            B[2 * s + 1, 0] -= 1.0  # the entry robot's w_j reaches its children via -v_j
+    edges = _Edges(np.array(kp), np.array(kd), par, B, np.ones((M, 1)))
+    return edges, sig
 
 
 def cascade_lyapunov(formation: Formation, followers: tuple[int, ...]):
@@ -65,44 +236,11 @@ def cascade_lyapunov(formation: Formation, followers: tuple[int, ...]):
         ``log c_k`` (weights can be tiny for deep trees).
     mu : float
     """
-    blocks = _edge_blocks(formation, followers)
-    alphas = [-max(np.linalg.eigvals(a).real) for a in blocks]
-    mu = 0.6 * min(alphas)
-    P = np.empty((len(blocks), 2, 2))
-    for q, a in enumerate(blocks):
-        p = scipy.linalg.solve_continuous_lyapunov((a + mu * np.eye(2)).T, -np.eye(2))
-        P[q] = 0.5 * (p + p.T)
-        if np.linalg.eigvalsh(P[q])[0] <= 0:
-            raise CertificationError("exact: edge Lyapunov equation has no positive solution")
-    pos = {i: q for q, i in enumerate(followers)}
-    parents = formation.parent_indices
-    log_c = np.zeros(len(followers))
-    for i in formation.topological_order():
-        p = parents[i]
-        if p == -1 or parents[p] == -1:
-            continue
-        q, qp = pos[i], pos[p]
-        rp = formation.robots[p]
-        kappa2 = rp.kp**2 + rp.kd**2
-        pb2 = float(P[q][0, 1] ** 2 + P[q][1, 1] ** 2)
-        log_c[q] = log_c[qp] - math.log(4.0 * kappa2 * pb2 * len(formation.children(p)))
-    return P, log_c, mu
-
-
-def _structure(formation: Formation, followers: tuple[int, ...]):
-    """Ancestor and path incidence of the followers (edges named by their child)."""
-    n, m = formation.n, len(followers)
-    pos = {i: q for q, i in enumerate(followers)}
-    anc = np.zeros((m, n))   # anc[q, j]: robot j is follower q or one of its ancestors
-    path = np.zeros((m, m))  # path[a, q]: edge q lies on follower a's path to the leader
-    for q, i in enumerate(followers):
-        j = i
-        while j != -1:
-            anc[q, j] = 1.0
-            j = formation.parent_indices[j]
-        for k in formation.path_to_leader(i):
-            path[q, pos[k]] = 1.0
-    return anc, path
+    model = error_model(formation)
+    if tuple(followers) != model.followers:
+        raise CertificationError(
+            f"exact: followers must be {model.followers} (formation order), got {followers}")
+    return _cascade(_tree_edges(formation, model))
 
 
 def _masked_logsumexp(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -164,51 +302,40 @@ class _Stepper:
                         self.rows, self.a2_rows, 2 * self.h, sup)
 
 
-def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _TAIL_RTOL,
-             horizon_max_s: float | None = None, model: ErrorModel | None = None):
-    """Bounds on the L1 norms of the impulse responses of every follower's ``y`` and ``v``.
+def _l1_core(edges: _Edges, group: scipy.sparse.csr_matrix, *, step: float,
+             tail_rtol: float, horizon_max_s: float | None) -> dict:
+    """Proven L1 bounds of every tracked (row, column) pair of ``edges``.
 
-    The step starts at ``step / |fastest eigenvalue|`` and doubles once the response's
-    frequency content allows (the bounds hold for any step; the step only sets the gap).
-    Only the pairs (output, channel) with a nonzero response are tracked: channel ``j``
-    reaches robot ``i`` only if ``j`` is ``i`` or one of its ancestors.
-
-    Returns
-    -------
-    dict
-        ``lower`` and ``upper``: ``(2m, n)`` arrays (rows: ``y`` of each follower, then
-        ``v`` of each follower, feed-through excluded; columns: channels), ``dt`` (first
-        step), ``horizon``, ``tail`` (the tail part of ``upper``), ``switches`` (for the
-        witness: per y-row and channel, the interval start times where ``sign Δs``
-        changes, with the new signs).
+    Pairs: ``y`` rows then ``v`` rows, each with every column that reaches the row's
+    edge (row-major). The horizon stops when, for every row of ``group @ pairs`` (the
+    caller's outputs as weighted sums of pairs), the tail is below ``tail_rtol`` times
+    the lower bound.
     """
-    model = model or error_model(formation)
-    f = model.followers
-    m, n = len(f), formation.n
-    rows = np.concatenate([model.C[list(f)], model.C[[n + i for i in f]]])
-    A, B = model.A, model.B
-    omega = max(np.abs(np.linalg.eigvals(a)).max() for a in _edge_blocks(formation, f))
-    anc, path = _structure(formation, f)
-    mask = np.kron(anc[:, list(f)], np.ones((2, 2)))  # e^{At} is tree-structured
+    M, n = edges.size, edges.B.shape[1]
+    A, B = edges.matrix(), edges.B
+    path = edges.path()
+    rows = edges.rows(path)
+    omega = max(np.abs(np.linalg.eigvals(a)).max() for a in _edge_blocks(edges.kp, edges.kd))
+    anc = edges.reach
+    mask = np.kron(path, np.ones((2, 2)))  # e^{At} is tree-structured
     a4_rows = np.linalg.norm(rows @ np.linalg.matrix_power(A, 4), axis=1)
-    # R A⁴ reads the whole path of the row's robot (A couples parents into children)
+    # R A⁴ reads the whole path of the row's edge (A couples parents into children)
     row_path_s = _compact(np.concatenate([path, path]))
     nr = rows.shape[0]
     stepper = _Stepper.first(A, rows, mask, step / omega)
     h0 = stepper.h
-    # the tracked pairs (row r, channel j): j is an ancestor-or-self of the row's robot
     rel = np.concatenate([anc, anc]) > 0
     ridx, cidx = np.nonzero(rel)
-    is_y = ridx < m
+    is_y = ridx < M
     ny = int(is_y.sum())  # y pairs come first (row-major order)
     a4 = a4_rows[ridx]
 
-    P, log_c, mu = cascade_lyapunov(formation, f)
+    P, log_c, mu = _cascade(edges)
     pinv = np.linalg.inv(P)
     log_dual_y_q = np.log(pinv[:, 0, 0]) - log_c
-    kap = np.array([[formation.robots[i].kp, formation.robots[i].kd] for i in f])
+    kap = np.stack([edges.kp, edges.kd], axis=1)
     log_dual_v = np.log(np.einsum("qa,qab,qb->q", kap, pinv, kap)) - log_c
-    path_sets = [np.nonzero(path[a])[0] for a in range(m)]
+    path_sets = [np.nonzero(path[a])[0] for a in range(M)]
     if horizon_max_s is None:
         horizon_max_s = 4000.0 / mu
 
@@ -217,18 +344,18 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     def evaluate(X: np.ndarray):
         G0, G2, DS = stepper.outputs(X)
         g, g2, ds = G0.take(flat), G2.take(flat), DS.take(flat)
-        blocks = (X.reshape(m, 2, n) ** 2).sum(axis=1)
+        blocks = (X.reshape(M, 2, n) ** 2).sum(axis=1)
         pn = np.sqrt(np.asarray(row_path_s @ blocks).take(flat))
         return g, g2, ds, pn
 
     def tail_bounds(X: np.ndarray) -> np.ndarray:
-        Xb = X.reshape(m, 2, n)
+        Xb = X.reshape(M, 2, n)
         qf = np.maximum(np.einsum("qan,qab,qbn->qn", Xb, P, Xb), 0.0)
         with np.errstate(divide="ignore"):
             log_x = log_c[:, None] + np.log(qf)
         out = np.zeros((nr, n))
-        for a_row in range(m):
-            # restricted to path(a) ∩ subtree(j), a subtree-closed set of edges
+        for a_row in range(M):
+            # restricted to path(a) ∩ (edges the column drives), a parent-closed set
             q = path_sets[a_row]
             sel = anc[q]
             ld = _masked_logsumexp(np.broadcast_to(log_dual_y_q[q][:, None], sel.shape), sel)
@@ -236,8 +363,8 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
             with np.errstate(over="ignore"):
                 out[a_row] = np.exp(0.5 * (ld + lx)) / mu
                 # v_a reads block a only, but the decaying quantity is V on the same set
-                out[m + a_row] = np.exp(0.5 * (log_dual_v[a_row] + lx)) / mu * anc[a_row]
-        return out
+                out[M + a_row] = np.exp(0.5 * (log_dual_v[a_row] + lx)) / mu * anc[a_row]
+        return out[ridx, cidx]
 
     X = B.copy()
     g_prev, g2_prev, ds_prev, pn_prev = evaluate(X)
@@ -246,9 +373,8 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     gmax = np.abs(g_prev)
     prev_sign = np.zeros(ny)
     switches: list[tuple[float, np.ndarray, np.ndarray]] = []
-    weights = model.bounds[cidx]
     t, k, next_check, doublings = 0.0, 0, 1.0 / mu, 0
-    tail = np.zeros((nr, n))
+    tail = np.zeros(len(ridx))
     while True:
         h = stepper.h
         X = stepper.phi @ X
@@ -287,27 +413,98 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
                 doublings += 1
                 _, g2_prev, ds_prev, _ = evaluate(X)
         if t >= next_check:
-            # checks cost O(m·depth·n): space them geometrically once t >> 1/μ
+            # checks cost O(M·depth·n): space them geometrically once t >> 1/μ
             next_check = t + max(1.0 / mu, 0.25 * t)
             tail = tail_bounds(X)
             if np.isfinite(tail).all():
-                tail_pairs = tail[ridx, cidx] * weights
-                lo = np.bincount(ridx, lower * weights, minlength=nr)
-                tl = np.bincount(ridx, tail_pairs, minlength=nr)
-                if np.all(tl <= tail_rtol * lo):
+                if np.all(group @ tail <= tail_rtol * (group @ lower)):
                     break
             if t > horizon_max_s:
                 raise CertificationError(
                     f"exact: the response tail did not become negligible within {t:.0f} s"
                 )
-    lower_full = np.zeros((nr, n))
-    upper_full = np.zeros((nr, n))
-    lower_full[ridx, cidx] = lower
-    upper_full[ridx, cidx] = upper
-    # switches as (row, channel) pairs
-    sw = [(t0, ridx[idx], cidx[idx], s) for t0, idx, s in switches]
-    return {"lower": lower_full, "upper": upper_full + tail, "tail": tail, "dt": h0,
-            "horizon": t, "switches": sw, "steps": k, "doublings": doublings}
+    return {"ridx": ridx, "cidx": cidx, "lower": lower, "upper": upper + tail, "tail": tail,
+            "dt": h0, "horizon": t, "switches": switches, "steps": k,
+            "doublings": doublings, "ny": ny}
+
+
+def _switch_lists(core: dict) -> list[list[tuple[float, float]]]:
+    """Per y pair of ``core``: ``(t, new sign)`` of every change of ``sign Δs``."""
+    out: list[list[tuple[float, float]]] = [[] for _ in range(core["ny"])]
+    for t0, idx, s in core["switches"]:
+        for a, v in zip(idx.tolist(), s.tolist(), strict=True):
+            out[a].append((t0, v))
+    return out
+
+
+def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _TAIL_RTOL,
+             horizon_max_s: float | None = None, model: ErrorModel | None = None,
+             share: bool | None = None):
+    """Bounds on the L1 norms of the impulse responses of every follower's ``y`` and ``v``.
+
+    The step starts at ``step / |fastest eigenvalue|`` and doubles once the response's
+    frequency content allows (the bounds hold for any step; the step only sets the gap).
+    Only the pairs (output, channel) with a nonzero response are tracked: channel ``j``
+    reaches robot ``i`` only if ``j`` is ``i`` or one of its ancestors. With ``share``
+    (default: when it at least halves the pairs), pairs with the same gain signature
+    (see :func:`_signatures`) share one computed response, bounds and witness.
+
+    Returns
+    -------
+    dict
+        ``lower`` and ``upper``: ``(2m, n)`` arrays (rows: ``y`` of each follower, then
+        ``v`` of each follower, feed-through excluded; columns: channels), ``dt`` (first
+        step), ``horizon``, ``tail`` (the tail part of ``upper``), ``switch_lists`` and
+        ``switch_of`` (for the witness: ``switch_lists[switch_of[q, j]]`` lists the
+        interval start times where ``sign Δs`` of y-pair ``(q, j)`` changes, with the new
+        signs; ``-1``: no response), ``shared`` (whether signatures were shared),
+        ``responses`` (number of distinct responses computed).
+    """
+    model = model or error_model(formation)
+    f = model.followers
+    m, n = len(f), formation.n
+    tree = _tree_edges(formation, model)
+    K = model.bounds
+    trie, sig = (None, None)
+    if share is not False:
+        trie, sig = _signatures(formation, model)
+        if share is None and 2 * trie.size > int(tree.reach.sum()):
+            trie = None
+    lower = np.zeros((2 * m, n))
+    upper = np.zeros((2 * m, n))
+    tail = np.zeros((2 * m, n))
+    switch_of = -np.ones((m, n), dtype=int)
+    if trie is None:
+        ridx, cidx = np.nonzero(np.concatenate([tree.reach, tree.reach]) > 0)
+        group = scipy.sparse.csr_matrix((K[cidx], (ridx, np.arange(len(ridx)))),
+                                        shape=(2 * m, len(ridx)))
+        core = _l1_core(tree, group, step=step, tail_rtol=tail_rtol,
+                        horizon_max_s=horizon_max_s)
+        lower[ridx, cidx] = core["lower"]
+        upper[ridx, cidx] = core["upper"]
+        tail[ridx, cidx] = core["tail"]
+        ny = core["ny"]
+        switch_of[ridx[:ny], cidx[:ny]] = np.arange(ny)
+    else:
+        M = trie.size
+        qq, jj = np.nonzero(sig >= 0)
+        s = sig[qq, jj]
+        # trie pairs: y of node s is pair s, v of node s is pair M + s (one column)
+        rows = np.concatenate([qq, m + qq])
+        cols = np.concatenate([s, M + s])
+        group = scipy.sparse.csr_matrix((np.concatenate([K[jj], K[jj]]), (rows, cols)),
+                                        shape=(2 * m, 2 * M))
+        core = _l1_core(trie, group, step=step, tail_rtol=tail_rtol,
+                        horizon_max_s=horizon_max_s)
+        for key in ("lower", "upper", "tail"):
+            out = {"lower": lower, "upper": upper, "tail": tail}[key]
+            out[qq, jj] = core[key][s]
+            out[m + qq, jj] = core[key][M + s]
+        switch_of[qq, jj] = s
+    return {"lower": lower, "upper": upper, "tail": tail, "dt": core["dt"],
+            "horizon": core["horizon"], "switch_lists": _switch_lists(core),
+            "switch_of": switch_of, "steps": core["steps"], "doublings": core["doublings"],
+            "shared": trie is not None, "responses": core["ny"]}
 
 
 def _witness(formation: Formation, res: dict) -> dict:
@@ -319,31 +516,39 @@ def _witness(formation: Formation, res: dict) -> dict:
     """
     f = [i for i in range(formation.n) if formation.parent_indices[i] != -1]
     names = formation.names
-    per_pair: dict[tuple[int, int], list[tuple[float, float]]] = {}
-    for t0, ii, jj, ss in res["switches"]:
-        for a, j, s in zip(ii.tolist(), jj.tolist(), ss.tolist(), strict=True):
-            per_pair.setdefault((a, j), []).append((t0, s))
     T = res["horizon"]
     bounds = error_model(formation).bounds
+    lists, switch_of = res["switch_lists"], res["switch_of"]
+    # one segment list per computed response, re-used by every pair that shares it
+    cache: dict[int, list[list[float]]] = {}
     out = {}
     for a, i in enumerate(f):
         chans = []
         for j in range(formation.n):
-            sw = per_pair.get((a, j))
-            if not sw or bounds[j] == 0:
+            src = int(switch_of[a, j])
+            if src < 0 or not lists[src] or bounds[j] == 0:
                 continue
-            segs = []
-            for idx, (t0, s) in enumerate(sw):
-                t1 = sw[idx + 1][0] if idx + 1 < len(sw) else T
-                segs.append([T - t1, T - t0, s])
-            segs.sort()
-            chans.append({"robot": names[j], "bound": float(bounds[j]), "segments": segs})
+            if src not in cache:
+                sw = lists[src]
+                segs = []
+                for idx, (t0, s) in enumerate(sw):
+                    t1 = sw[idx + 1][0] if idx + 1 < len(sw) else T
+                    segs.append([T - t1, T - t0, s])
+                segs.sort()
+                cache[src] = segs
+            chans.append({"robot": names[j], "bound": float(bounds[j]),
+                          "segments": [list(x) for x in cache[src]]})
         out[names[i]] = {"direction": [1.0, 0.0], "channels": chans}
     return {"horizon_s": T, "robots": out}
 
 
-def certify_exact(formation: Formation, *, rtol: float = 1e-3) -> Certificate:
-    """Tightest uncertainty regions: ``Σ_j K_j ‖g_ij‖₁``, proven, with a witness."""
+def certify_exact(formation: Formation, *, rtol: float = 1e-3,
+                  share: bool | None = None) -> Certificate:
+    """Tightest uncertainty regions: ``Σ_j K_j ‖g_ij‖₁``, proven, with a witness.
+
+    ``share`` is passed to :func:`l1_norms` (pairs with equal gain signatures share one
+    computed response; the default decides by the saving).
+    """
     model = error_model(formation)
     n, f = formation.n, model.followers
     K = model.bounds
@@ -357,7 +562,7 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3) -> Certificate:
     if f:
         step = _STEP
         for _ in range(4):
-            res = l1_norms(formation, step=step, model=model)
+            res = l1_norms(formation, step=step, model=model, share=share)
             m = len(f)
             up_y, lo_y = res["upper"][:m] @ K, res["lower"][:m] @ K
             if np.all(up_y - lo_y <= rtol * lo_y + 1e-300):
@@ -372,13 +577,14 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3) -> Certificate:
         fi = list(f)
         accel[fi] = res["upper"][m:] @ K + K[fi] + a_ff
         l1 = {}
+        names = formation.names
+        lo_l, up_l = res["lower"][:m].tolist(), res["upper"][:m].tolist()
         for a, i in enumerate(f):
-            l1[formation.names[i]] = {
-                formation.names[j]: [float(res["lower"][a, j]), float(res["upper"][a, j])]
-                for j in range(n) if res["upper"][a, j] > 0 or res["lower"][a, j] > 0
-            }
+            l1[names[i]] = {names[j]: [lo_l[a][j], up_l[a][j]]
+                            for j in range(n) if up_l[a][j] > 0 or lo_l[a][j] > 0}
         data.update(
             dt_s=res["dt"], horizon_s=res["horizon"], rtol=rtol,
+            shared_responses=bool(res["shared"]), responses=int(res["responses"]),
             l1_bounds=l1, witness=_witness(formation, res),
         )
     offsets = formation.offsets_from_leader()
