@@ -181,6 +181,7 @@ class SimulationResult:
     leader_values: np.ndarray        # planner's CLF V(x) at each control instant (control_steps,)
     leader_plan_values: np.ndarray   # V at rest of the applied plan (control_steps,)
     discrete_values: np.ndarray      # best discrete candidate's V (control_steps,)
+    continuous_values: np.ndarray    # the NLP's own checked solution's V, NaN if none
     solve_s: np.ndarray              # (control_steps,)
     fallbacks: np.ndarray            # (control_steps,) bool
     candidates: np.ndarray           # (control_steps,)
@@ -406,6 +407,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     planner = make_planner(_planner_config(scenario, kind), maps.flo, maps.nf)
 
     ctl_t, ctl_a, vals, dvals, solve, fb, cand, adm, plans, vnow = ([] for _ in range(10))
+    cvals: list[float] = []
     goal = np.asarray(scenario.goal)
     tol = scenario.goal_tolerance_m
     goal_cell = tuple(int(v) for v in scenario.grid.cell_of(goal))
@@ -445,6 +447,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         ctl_a.append(a)
         vals.append(float(step.value))
         dvals.append(float(step.discrete_value))
+        cvals.append(float(getattr(step, "continuous_value", float("nan"))))
         solve.append(float(step.solve_s))
         fb.append(bool(step.fallback))
         cand.append(int(step.candidates))
@@ -497,6 +500,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         leader_values=np.array(vnow, dtype=float),
         leader_plan_values=np.array(vals),
         discrete_values=np.array(dvals),
+        continuous_values=np.array(cvals),
         solve_s=np.array(solve),
         fallbacks=np.array(fb, dtype=bool),
         candidates=np.array(cand),

@@ -154,7 +154,7 @@ def test_compare_reports_side_by_side(trap, tmp_path, capsys):
     assert report["planners"]["continuous"]["reached_goal"]
     assert not report["planners"]["classic"]["reached_goal"]
     frac = report["terminal_value_le_discrete_fraction"]
-    assert 0.0 <= frac <= 1.0
+    assert 0.0 <= report["solver_value_le_discrete_fraction"] <= frac <= 1.0
     assert len(report["terminal_values"]["continuous"]) > 0
     for kind in ("discrete", "continuous", "classic"):
         assert (out / kind / "summary.json").exists()
@@ -166,17 +166,21 @@ def test_terminal_value_fraction_counts_steps_where_continuous_is_not_worse():
 
     from formopt.commands.compare import compare
 
-    def fake(plan, disc):
+    def fake(plan, disc, own=None):
         plan, disc = np.array(plan), np.array(disc)
+        own = plan if own is None else np.array(own)
         summary = {k: 0 for k in ("reached_goal", "time_to_goal_s", "path_length_m",
                                   "min_clearance_m", "solve_ms", "fallbacks", "collisions",
                                   "ur_violations")}
         return SimpleNamespace(leader_plan_values=plan, discrete_values=disc,
-                               summary=lambda: summary)
+                               continuous_values=own, summary=lambda: summary)
 
     runs = {"discrete": fake([3.0, 2.0], [3.0, 2.0]),
-            "continuous": fake([2.0, 1.5, 1.2, 1.0], [2.5, 1.5, 1.1, 1.0 - 1e-12])}
+            "continuous": fake([2.0, 1.5, 1.2, 1.0], [2.5, 1.5, 1.1, 1.0 - 1e-12],
+                               own=[2.0, float("nan"), 1.3, 1.0])}
     report = compare(runs)
     # 2.0 < 2.5, 1.5 = 1.5, 1.2 > 1.1 (worse), 1.0 vs 1.0 - 1e-12 (a tie within rounding)
     assert report["terminal_value_le_discrete_fraction"] == 0.75
+    # The solver alone: 2.0 better, no solution (NaN: worse), 1.3 worse, 1.0 a tie.
+    assert report["solver_value_le_discrete_fraction"] == 0.5
     assert report["terminal_values"]["continuous"] == [2.0, 1.5, 1.2, 1.0]

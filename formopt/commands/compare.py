@@ -6,6 +6,9 @@ per control step) and ``terminal_value_le_discrete_fraction``: in the continuous
 the fraction of control steps whose applied value is ``<=`` the best discrete
 candidate's from the same state (the continuous solver is warm-started there, so it
 should rarely be worse; a fallback applies the discrete best, which counts as equal).
+``solver_value_le_discrete_fraction`` is the same fraction for the NLP's own checked
+solution before any fallback (a failed or rejected solve counts as worse): the honest
+measure of the continuous optimiser against the sampled window.
 
 With ``--out DIR``: ``DIR/<planner>/`` holds each run's ``trajectory.npz``,
 ``summary.json`` and figures; ``DIR/compare.json`` (= ``--json``), ``DIR/compare.png``
@@ -46,8 +49,14 @@ def compare(results: dict[str, Any]) -> dict[str, Any]:
         out["terminal_value_le_discrete_fraction"] = float(le.mean())
         out["terminal_value_gain_median"] = float(
             np.median(cont.discrete_values - cont.leader_plan_values))
+        # The solver's own solution, before any fallback: how often the NLP alone is at
+        # least as good as the sampled window (a failed or unchecked solve counts as not).
+        own = np.nan_to_num(cont.continuous_values, nan=np.inf)
+        out["solver_value_le_discrete_fraction"] = float(
+            (own <= cont.discrete_values + VALUE_TOLERANCE).mean())
     else:
         out["terminal_value_le_discrete_fraction"] = None
+        out["solver_value_le_discrete_fraction"] = None
     return out
 
 
@@ -72,6 +81,8 @@ def describe(report: dict[str, Any]) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, width, strict=True)) for r in rows]
     frac = report["terminal_value_le_discrete_fraction"]
     lines.append(f"terminal_value_le_discrete_fraction: {fmt(frac)}")
+    own = report.get("solver_value_le_discrete_fraction")
+    lines.append(f"solver_value_le_discrete_fraction (NLP alone, before fallback): {fmt(own)}")
     return "\n".join(lines)
 
 
