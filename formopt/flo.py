@@ -463,14 +463,20 @@ def _blocked_window(
     for k in range(1, 8):
         np.left_shift(s64[k * w : k * w + nz], np.uint64(k), out=tmp)
         z64 |= tmp
-    # Sparse table level by level; a level only needs the columns its lookups can reach.
-    t = z64.view(np.uint8)[:, :ncol]
+    # Sparse table level by level on the flat rows: a lookup of level j at column c reads
+    # only columns c .. c + 2^j - 1 of its own row, so the row tails a flat shift spoils
+    # (and leaves unset) are never read.
+    flat = z64.view(np.uint8).reshape(-1)
+    t = flat.reshape(nz, -1)
     acc = np.zeros((w, nb), dtype=np.uint8)
     level = 0
     for lev, dd, cc in levels:
         while level < lev:
-            t = t[:, : -(1 << level)] | t[:, 1 << level :]
-            level += 1
+            s = 1 << level
+            nxt = np.empty_like(flat)
+            np.bitwise_or(flat[:-s], flat[s:], out=nxt[:-s])
+            flat, level = nxt, level + 1
+        t = flat.reshape(nz, -1)
         st0, st1 = t.strides
         # view[r, c] is the plane t[r : r + w, c : c + nb] (a sliding window).
         view = np.ndarray(
@@ -612,10 +618,11 @@ class LeaderObstacleMap:
                 )
         # Listed cells whose obstacle state did not change need no work (a sensor often
         # re-reads known cells); with none left the blocked array is shared, read-only.
-        old_src, new_src = g.occupied[r, c], new_grid.occupied[r, c]
+        flat = r * cols + c  # one flat take per array: cheaper than 2-D fancy indexing
+        old_src, new_src = g.occupied.take(flat), new_grid.occupied.take(flat)
         if self.unknown_as_occupied:
-            old_src = old_src | g.unknown[r, c]
-            new_src = new_src | new_grid.unknown[r, c]
+            old_src |= g.unknown.take(flat)
+            new_src |= new_grid.unknown.take(flat)
         moved = old_src != new_src
         r, c = r[moved], c[moved]
         if r.size == 0:
