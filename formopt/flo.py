@@ -268,6 +268,7 @@ def _pack_rows_strided(buf: np.ndarray, words: int) -> np.ndarray:
 
 
 _BYTE_LANES = np.uint64(0x0101010101010101)
+_BIT_SHIFTS = np.arange(8, dtype=np.uint64)[:, None]
 
 
 def _unpack_rows_strided(packed: np.ndarray) -> np.ndarray:
@@ -457,12 +458,16 @@ def _blocked_window(
         sv[...] = occupied[box]
     else:
         np.logical_or(occupied[box], unknown[box], out=sv)
-    s64 = src.view(np.uint64)
-    z64 = s64[:nz].copy()
-    tmp = np.empty_like(z64)
-    for k in range(1, 8):
-        np.left_shift(s64[k * w : k * w + nz], np.uint64(k), out=tmp)
-        z64 |= tmp
+    # planes[k] = source rows k·w .. k·w + nz - 1 (overlapping views of one buffer), so
+    # the packing is one shift and one OR-reduction however many rows there are.
+    s64 = src.reshape(-1).view(np.uint64)
+    planes = np.ndarray(
+        (8, nz * src.shape[1] // 8),
+        dtype=np.uint64,
+        buffer=s64,
+        strides=(w * src.shape[1], 8),
+    )
+    z64 = np.bitwise_or.reduce(planes << _BIT_SHIFTS, axis=0)
     # Sparse table level by level on the flat rows: a lookup of level j at column c reads
     # only columns c .. c + 2^j - 1 of its own row, so the row tails a flat shift spoils
     # (and leaves unset) are never read.
