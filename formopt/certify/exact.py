@@ -40,6 +40,8 @@ ACCEL_ASSUMPTION = (
 )
 _TAIL_RTOL = 5e-5  # tail budget, a twentieth of the default 0.1 % accuracy
 _STEP = 0.1        # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
+_DENSE_ABOVE = 0.1    # density above which one-step maps are stored dense (many columns)
+_DENSE_ABOVE_1 = 0.6  # the same for one column (shared signatures)
 _DOUBLE = 0.5      # double h once 2 h * (frequency left in the response) <= _DOUBLE * _STEP
 
 
@@ -262,10 +264,10 @@ def _dense(M) -> np.ndarray:
     return M.toarray() if scipy.sparse.issparse(M) else np.asarray(M)
 
 
-def _compact(M):
+def _compact(M, dense_above: float = 0.1):
     """CSR when sparse enough to pay off, else a dense array (BLAS beats CSR when dense)."""
     dense = _dense(M)
-    if np.count_nonzero(dense) > 0.1 * dense.size:
+    if np.count_nonzero(dense) > dense_above * dense.size:
         return dense
     return scipy.sparse.csr_matrix(dense)
 
@@ -274,13 +276,16 @@ class _Stepper:
     """Exact one-step maps for a step ``h`` (tree-structured, stored sparse).
 
     ``sup_exp`` bounds ``sup_{τ≤h} ‖e^{Aτ}‖``. :meth:`doubled` squares the maps exactly:
-    ``Φ(2h) = Φ(h)²``, ``Γ(2h) = Γ(h) + Φ(h)Γ(h)``.
+    ``Φ(2h) = Φ(h)²``, ``Γ(2h) = Γ(h) + Φ(h)Γ(h)``. ``dense_above``: the density above
+    which a map is stored dense (multithreaded BLAS matrix-vector products on a shared
+    machine lose to CSR well above the usual 10 % when ``X`` has one column).
     """
 
-    def __init__(self, phi, gam, rows, a2_rows, h: float, sup_exp: float) -> None:
+    def __init__(self, phi, gam, rows, a2_rows, h: float, sup_exp: float,
+                 dense_above: float) -> None:
         self.phi, self.gam, self.rows, self.a2_rows = phi, gam, rows, a2_rows
-        self.h, self.sup_exp = h, sup_exp
-        self.rows2 = _compact(np.vstack([_dense(rows), _dense(a2_rows)]))
+        self.h, self.sup_exp, self.dense_above = h, sup_exp, dense_above
+        self.rows2 = _compact(np.vstack([_dense(rows), _dense(a2_rows)]), dense_above)
 
     def outputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``g = R x``, ``g'' = R A² x`` and ``∫_0^h g = R Γ x`` for every column of ``X``."""
@@ -290,16 +295,20 @@ class _Stepper:
         return G[:nr], G[nr:], self.rows @ (self.gam @ X)
 
     @classmethod
-    def first(cls, A: np.ndarray, rows: np.ndarray, mask: np.ndarray, h: float) -> _Stepper:
+    def first(cls, A: np.ndarray, rows: np.ndarray, mask: np.ndarray, h: float,
+              dense_above: float = 0.1) -> _Stepper:
         phi = scipy.linalg.expm(A * h) * mask
         gam = np.linalg.solve(A, phi - np.eye(len(A))) * mask
-        return cls(_compact(phi), _compact(gam), _compact(rows), _compact(rows @ A @ A), h,
-                   math.exp(_norm2_bound(A) * h))
+        d = dense_above
+        return cls(_compact(phi, d), _compact(gam, d), _compact(rows, d),
+                   _compact(rows @ A @ A, d), h, math.exp(_norm2_bound(A) * h), d)
 
     def doubled(self) -> _Stepper:
         sup = self.sup_exp * max(1.0, _norm2_bound(self.phi))
-        return _Stepper(_compact(self.phi @ self.phi), _compact(self.gam + self.phi @ self.gam),
-                        self.rows, self.a2_rows, 2 * self.h, sup)
+        d = self.dense_above
+        return _Stepper(_compact(self.phi @ self.phi, d),
+                        _compact(self.gam + self.phi @ self.gam, d),
+                        self.rows, self.a2_rows, 2 * self.h, sup, d)
 
 
 def _l1_core(edges: _Edges, group: scipy.sparse.csr_matrix, *, step: float,
@@ -322,7 +331,8 @@ def _l1_core(edges: _Edges, group: scipy.sparse.csr_matrix, *, step: float,
     # R A⁴ reads the whole path of the row's edge (A couples parents into children)
     row_path_s = _compact(np.concatenate([path, path]))
     nr = rows.shape[0]
-    stepper = _Stepper.first(A, rows, mask, step / omega)
+    stepper = _Stepper.first(A, rows, mask, step / omega,
+                             _DENSE_ABOVE if n > 1 else _DENSE_ABOVE_1)
     h0 = stepper.h
     rel = np.concatenate([anc, anc]) > 0
     ridx, cidx = np.nonzero(rel)
@@ -519,8 +529,8 @@ def _witness(formation: Formation, res: dict) -> dict:
     T = res["horizon"]
     bounds = error_model(formation).bounds
     lists, switch_of = res["switch_lists"], res["switch_of"]
-    # one segment list per computed response, re-used by every pair that shares it
-    cache: dict[int, list[list[float]]] = {}
+    # one segment list per computed response, copied (immutable segments) to its pairs
+    cache: dict[int, list[tuple[float, float, float]]] = {}
     out = {}
     for a, i in enumerate(f):
         chans = []
@@ -533,11 +543,11 @@ def _witness(formation: Formation, res: dict) -> dict:
                 segs = []
                 for idx, (t0, s) in enumerate(sw):
                     t1 = sw[idx + 1][0] if idx + 1 < len(sw) else T
-                    segs.append([T - t1, T - t0, s])
+                    segs.append((T - t1, T - t0, s))
                 segs.sort()
                 cache[src] = segs
             chans.append({"robot": names[j], "bound": float(bounds[j]),
-                          "segments": [list(x) for x in cache[src]]})
+                          "segments": list(cache[src])})
         out[names[i]] = {"direction": [1.0, 0.0], "channels": chans}
     return {"horizon_s": T, "robots": out}
 
