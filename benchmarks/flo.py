@@ -156,10 +156,21 @@ def bench_update(grid: OccupancyGrid, repeat: int, regions=FORMATION, label="") 
         t, full = _best(lambda: leader_obstacles(new, regions), 1)
         t_full = min(t_full, t)
     assert np.array_equal(upd.blocked, full.blocked), "update differs from a recompute"
+    # The reverse change (the patch's obstacles removed again), as a sensor clearing space.
+    back = upd
+    t_back = np.inf
+    for _ in range(max(repeat, 3) * 3):
+        t, out = _best(lambda: back.update(grid, rr, cc), 5)
+        t_back = min(t_back, t)
+    assert np.array_equal(out.blocked, flo.blocked), "reverse update differs from the original"
     print(f"\n== incremental update, {n} x {n} cells (1 m^2) changed on the warehouse{label} ==")
     print(
         f"update {t_inc * 1e3:.2f} ms, full recompute {t_full * 1e3:.1f} ms: "
         f"{t_full / t_inc:.1f}x faster (target >= 20x); equal to the recompute"
+    )
+    print(
+        f"reverse update (obstacles removed) {t_back * 1e3:.2f} ms: {t_full / t_back:.1f}x faster "
+        f"than the recompute; equal to the original map's FLO"
     )
 
 

@@ -660,3 +660,29 @@ def test_update_with_changes_at_every_edge_equals_recompute():
         flo = flo.update(new, rr.ravel(), cc.ravel())
         grid = new
         assert np.array_equal(flo.blocked, leader_obstacles(grid, discs).blocked)
+
+
+@pytest.mark.parametrize("unknown_as_occupied", [True, False])
+@pytest.mark.parametrize("seed", range(6))
+def test_update_adding_obstacles_only_equals_recompute(seed, unknown_as_occupied):
+    """Changes that only add obstacles (occupied, or unknown when it counts as occupied)."""
+    rng = np.random.default_rng(800 + seed)
+    grid, discs = _random_case(rng)
+    flo = leader_obstacles(grid, discs, unknown_as_occupied=unknown_as_occupied)
+    for step in range(5):
+        occ, unk = np.array(grid.occupied), np.array(grid.unknown)
+        r0, c0 = int(rng.integers(0, grid.rows)), int(rng.integers(0, grid.cols))
+        r1 = min(grid.rows, r0 + int(rng.integers(1, 6)))
+        c1 = min(grid.cols, c0 + int(rng.integers(1, 6)))
+        patch = rng.random((r1 - r0, c1 - c0)) < 0.5
+        if step % 2:  # free cells become unknown (an obstacle iff unknown_as_occupied)
+            unk[r0:r1, c0:c1] |= patch & ~occ[r0:r1, c0:c1]
+        else:
+            occ[r0:r1, c0:c1] |= patch
+            unk[r0:r1, c0:c1] &= ~patch
+        new = grid.with_cells(occ, unk)
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        flo = flo.update(new, rr.ravel(), cc.ravel(), verify=True)
+        grid = new
+        full = leader_obstacles(grid, discs, unknown_as_occupied=unknown_as_occupied)
+        assert np.array_equal(flo.blocked, full.blocked)
