@@ -4,9 +4,12 @@ Cases: chains and random trees of 10, 50 and 200 robots (``verification.cases``)
 baseline integrates every ``‖g_ij‖₁`` separately with :func:`scipy.integrate.quad` on the
 pair's own path chain (``verification.certify_recheck.l1_quad``), in the same process;
 for large cases it is timed on a random sample of pairs and extrapolated (said so in the
-output). Targets: a 50-robot tree in ≤ 1 s, 200 robots in ≤ 10 s.
+output). Targets: a 50-robot tree in ≤ 1 s, 200 robots in ≤ 10 s. ``responses`` is the
+number of distinct impulse responses computed (pairs with equal gain signatures share
+one); ``--unshared`` also times ``exact`` with sharing off, in the same process.
 
-Run from the repository root: ``python -m benchmarks.certify [--skip-chain-200]``.
+Run from the repository root: ``python -m benchmarks.certify [--skip-chain-200]
+[--unshared]``.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import time
 import numpy as np
 
 from formopt.certify import certify
+from formopt.certify.exact import certify_exact
 from verification.cases import chain, random_tree
 from verification.certify_recheck import l1_quad, pair_system
 
@@ -58,11 +62,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="pairs timed for the baseline before extrapolating")
     parser.add_argument("--budget", type=float, default=60.0,
                         help="seconds of baseline per case before extrapolating")
+    parser.add_argument("--unshared", action="store_true",
+                        help="also time exact without sharing equal-signature responses")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
-    print("| case | robots | exact s | pairs | baseline s | speedup | target | "
-          "max radius m | containment |")
-    print("|---|---:|---:|---:|---:|---:|---|---:|---|")
+    extra = " unshared s | sharing gain |" if args.unshared else ""
+    print("| case | robots | exact s | pairs | responses | baseline s | speedup | target | "
+          "max radius m | containment |" + extra)
+    print("|---|---:|---:|---:|---:|---:|---:|---|---:|---|" + ("---:|---:|" if extra else ""))
     for n in (10, 50, 200):
         for kind, formation in (("tree", random_tree(n, 0)), ("chain", chain(n))):
             if kind == "chain" and n == 200 and args.skip_chain_200:
@@ -75,9 +82,18 @@ def main(argv: list[str] | None = None) -> int:
             target = TARGETS.get(n)
             met = "-" if target is None else ("met" if exact_s <= target else "MISSED")
             note = "" if sampled == pairs else f" (from {sampled})"
-            print(f"| {kind} | {n} | {exact_s:.2f} | {pairs} | {base_s:.1f}{note} | "
+            tail = ""
+            if args.unshared:
+                t0 = time.perf_counter()
+                alone = certify_exact(formation, share=False)
+                alone_s = time.perf_counter() - t0
+                # sharing only skips recomputing identical quantities: same witness
+                same = np.allclose(alone.lower_bound, cert.lower_bound, rtol=1e-9)
+                tail = f" {alone_s:.2f} | {alone_s / exact_s:.1f}x{'' if same else ' DIFFER'} |"
+            print(f"| {kind} | {n} | {exact_s:.2f} | {pairs} | {cert.data['responses']} | "
+                  f"{base_s:.1f}{note} | "
                   f"{base_s / exact_s:.0f}x | {met} | {max(cert.radius):.4g} | "
-                  f"{'ok' if worst <= 1e-9 else f'VIOLATED {worst:.1e}'} |", flush=True)
+                  f"{'ok' if worst <= 1e-9 else f'VIOLATED {worst:.1e}'} |{tail}", flush=True)
     return 0
 
 
