@@ -188,6 +188,9 @@ def test_shared_signatures_agree_with_per_pair_computation(case):
     assert np.all(alone["lower"][same] <= shared["upper"][same] * (1 + 1e-12))
     np.testing.assert_allclose(shared["upper"][same], alone["upper"][same], rtol=1e-4)
     a, b = certify(f), certify_exact_alone(f)
+    # the default shares whenever it at least halves the tracked pairs
+    assert a.data["shared_responses"] == (2 * shared["responses"] <= alone["responses"])
+    assert not b.data["shared_responses"]
     np.testing.assert_allclose(a.radius, b.radius, rtol=RTOL)
     np.testing.assert_allclose(a.lower_bound, b.lower_bound, rtol=1e-12)
     if case == "chain":
@@ -199,6 +202,12 @@ def certify_exact_alone(f):
     from formopt.certify.exact import certify_exact
 
     return certify_exact(f, share=False)
+
+
+def test_distinct_gains_are_not_shared():
+    cert = certify(random_tree(12, 3))
+    assert not cert.data["shared_responses"]
+    assert cert.data["responses"] == sum(len(v) for v in cert.data["l1_bounds"].values())
 
 
 def test_shared_witness_reaches_lower_bound_in_closed_loop():

@@ -16,6 +16,9 @@ interval, the exact integral ``Δs_k = ∫ g`` (``Γ = ∫_0^h e^{Aτ} dτ``):
 
 The radius is the sum of these upper bounds; the horizon grows until the tail is
 negligible and the step is refined until radius and witness agree within ``rtol``.
+Pairs whose responses are provably identical (same gain signature, see
+:func:`_signatures`) share one computation: the bounds above are then computed once, on
+a trie of signatures, and re-indexed to every pair.
 """
 
 from __future__ import annotations
