@@ -235,3 +235,21 @@ def test_shared_closed_forms_on_equal_gain_chain(kp, kd):
     cert = certify_exact(f, share=True)
     assert cert.data["shared_responses"]
     assert_brackets(cert, 1, 0.3 * coth_l1(kp, kd))
+
+
+def test_sharing_with_children_listed_before_parents():
+    from formopt.certify.exact import certify_exact
+    from formopt.formation import Formation, Robot
+
+    def rob(name, parent, dy=0.0):
+        return Robot(name, parent=parent, offset=(-1.0, dy), kp=2.0, kd=1.5, disturbance=0.1)
+
+    f = Formation((rob("c", "b"), Robot("L", disturbance=0.0), rob("b", "L"),
+                   rob("d", "b", 1.0)), mode="follow", leader_accel_max=0.3)
+    a, b = certify_exact(f, share=True), certify_exact(f, share=False)
+    # c and d see the same signatures: (b, c) = (b, d), ditto from the leader and themselves
+    assert a.data["responses"] == 4 and b.data["responses"] == 8
+    np.testing.assert_allclose(a.lower_bound, b.lower_bound, rtol=1e-12)
+    assert all(x <= y * (1 + 1e-12) for x, y in zip(a.lower_bound, b.radius, strict=True))
+    assert all(x <= y * (1 + 1e-12) for x, y in zip(b.lower_bound, a.radius, strict=True))
+    assert a.radius[0] == 0.0 and a.radius[3] == a.radius[1]

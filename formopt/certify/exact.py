@@ -17,21 +17,26 @@ interval, the exact integral ``Δs_k = ∫ g`` (``Γ = ∫_0^h e^{Aτ} dτ``):
 The radius is the sum of these upper bounds; the horizon grows until the tail is
 negligible and the step is refined until radius and witness agree within ``rtol``.
 Pairs whose responses are provably identical (same gain signature, see
-:func:`_signatures`) share one computation: the bounds above are then computed once, on
-a trie of signatures, and re-indexed to every pair.
+:func:`.signature_trie`) share one computation: the bounds above are computed once, on a
+trie of signatures, and re-indexed to every pair.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse
 
 from formopt.certify.certificate import Certificate
-from formopt.certify.dynamics import ErrorModel, error_model
+from formopt.certify.dynamics import (
+    EdgeForest,
+    ErrorModel,
+    error_model,
+    signature_trie,
+    tree_edges,
+)
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
@@ -48,66 +53,11 @@ _DENSE_ABOVE_1 = 0.6  # the same for one column (shared signatures)
 _DOUBLE = 0.5      # double h once 2 h * (frequency left in the response) <= _DOUBLE * _STEP
 
 
-@dataclass(frozen=True)
-class _Edges:
-    """A forest of PD edges driven by input columns: the real tree or its signature trie.
-
-    Edge ``q`` has gains ``(kp[q], kd[q])`` and parent edge ``parent[q]`` (``-1``: its
-    parent is the leader, or the trie's virtual root). ``B`` is ``(2M, C)``; ``reach[q, c]``
-    says column ``c`` drives edge ``q``. Outputs: ``y`` of an edge sums ``e`` over its
-    path to a root, ``v`` is ``-kp e - kd ė`` (feed-through excluded).
-    """
-
-    kp: np.ndarray
-    kd: np.ndarray
-    parent: np.ndarray
-    B: np.ndarray
-    reach: np.ndarray
-
-    @property
-    def size(self) -> int:
-        return len(self.kp)
-
-    def path(self) -> np.ndarray:
-        """``path[a, q]``: edge ``q`` is edge ``a`` or one of its ancestors."""
-        M = self.size
-        out = np.zeros((M, M))
-        for a in range(M):
-            q = a
-            while q != -1:
-                out[a, q] = 1.0
-                q = int(self.parent[q])
-        return out
-
-    def matrix(self) -> np.ndarray:
-        M = self.size
-        A = np.zeros((2 * M, 2 * M))
-        for q in range(M):
-            A[2 * q, 2 * q + 1] = 1.0
-            A[2 * q + 1, 2 * q] = -self.kp[q]
-            A[2 * q + 1, 2 * q + 1] = -self.kd[q]
-            p = int(self.parent[q])
-            if p != -1:
-                # -v_p = kp_p e_p + kd_p ė_p - w_p (w_p is in B)
-                A[2 * q + 1, 2 * p] += self.kp[p]
-                A[2 * q + 1, 2 * p + 1] += self.kd[p]
-        return A
-
-    def rows(self, path: np.ndarray) -> np.ndarray:
-        M = self.size
-        y = np.zeros((M, 2 * M))
-        y[:, 0::2] = path
-        v = np.zeros((M, 2 * M))
-        v[np.arange(M), 2 * np.arange(M)] = -self.kp
-        v[np.arange(M), 2 * np.arange(M) + 1] = -self.kd
-        return np.concatenate([y, v])
-
-
 def _edge_blocks(kp: np.ndarray, kd: np.ndarray) -> list[np.ndarray]:
     return [np.array([[0.0, 1.0], [-a, -b]]) for a, b in zip(kp, kd, strict=True)]
 
 
-def _cascade(edges: _Edges):
+def _cascade(edges: EdgeForest):
     blocks = _edge_blocks(edges.kp, edges.kd)
     alphas = [-max(np.linalg.eigvals(a).real) for a in blocks]
     mu = 0.6 * min(alphas)
@@ -136,96 +86,6 @@ def _cascade(edges: _Edges):
     return P, log_c, mu
 
 
-def _tree_edges(formation: Formation, model: ErrorModel) -> _Edges:
-    """The formation's followers as edges, one input column per robot."""
-    f = model.followers
-    pos = {i: q for q, i in enumerate(f)}
-    parents = formation.parent_indices
-    parent = np.array([pos.get(parents[i], -1) for i in f], dtype=int)
-    reach = np.zeros((len(f), formation.n))  # robot j is follower q or an ancestor
-    for q, i in enumerate(f):
-        j = i
-        while j != -1:
-            reach[q, j] = 1.0
-            j = parents[j]
-    kp = np.array([formation.robots[i].kp for i in f], dtype=float)
-    kd = np.array([formation.robots[i].kd for i in f], dtype=float)
-    return _Edges(kp, kd, parent, model.B, reach)
-
-
-def _signatures(formation: Formation, model: ErrorModel):
-    """The trie of gain signatures and the signature of every (follower, channel) pair.
-
-    With only channel ``j`` active, ``y_j = G_j w_j`` and below ``j`` each child ``c``
-    obeys ``y_c = H_c y_p`` (``G = 1/(s² + kd s + kp)``, ``H = (kd s + kp) G``): the
-    response of ``y_i`` depends only on the gains from ``j``'s edge down to ``i``. The
-    leader's channel enters ``-G_c`` at each child ``c`` of the leader, then the same
-    recursion. So the signature is (kind, ordered gains from the entry edge to ``i``),
-    compared with exact float equality; signatures sharing a prefix share the prefix's
-    states, which makes them a trie. All tries are driven by ONE input column (their
-    states are disjoint), so the whole computation is one impulse response.
-
-    Returns
-    -------
-    edges : _Edges
-        The trie, one column.
-    sig : ndarray, (m, n) int
-        Trie node of each (follower q, channel j) pair, ``-1`` if ``j`` does not reach q.
-    """
-    f = model.followers
-    pos = {i: q for q, i in enumerate(f)}
-    parents = formation.parent_indices
-    leader = formation.leader_index
-    n, m = formation.n, len(f)
-    sig = -np.ones((m, n), dtype=int)
-    nodes: dict[tuple, int] = {}
-    kp: list[float] = []
-    kd: list[float] = []
-    parent: list[int] = []
-    entry: list[str] = []
-
-    def node(key: tuple, par: int, gains: tuple[float, float], kind: str) -> int:
-        s = nodes.get(key)
-        if s is None:
-            s = nodes[key] = len(kp)
-            kp.append(gains[0])
-            kd.append(gains[1])
-            parent.append(par)
-            entry.append(kind)
-        return s
-
-    for i in formation.topological_order():
-        p = parents[i]
-        if p == -1:
-            continue
-        q = pos[i]
-        r = formation.robots[i]
-        gains = (float(r.kp), float(r.kd))
-        j = i
-        while j != -1:
-            if j == i:
-                s = node(("F", gains), -1, gains, "F")
-            elif j == leader and p == leader:
-                s = node(("L", gains), -1, gains, "L")
-            else:
-                ps = int(sig[pos[p], j])
-                s = node((ps, gains), ps, gains, "")
-            sig[q, j] = s
-            j = parents[j]
-    M = len(kp)
-    B = np.zeros((2 * M, 1))
-    par = np.array(parent, dtype=int)
-    for s in range(M):
-        if entry[s] == "F":
-            B[2 * s + 1, 0] += 1.0
-        elif entry[s] == "L":
-            B[2 * s + 1, 0] -= 1.0
-        if par[s] != -1 and entry[par[s]] == "F":
-            B[2 * s + 1, 0] -= 1.0  # the entry robot's w_j reaches its children via -v_j
-    edges = _Edges(np.array(kp), np.array(kd), par, B, np.ones((M, 1)))
-    return edges, sig
-
-
 def cascade_lyapunov(formation: Formation, followers: tuple[int, ...]):
     """A block-diagonal Lyapunov function ``V = Σ c_k x_kᵀ P_k x_k`` with ``V̇ ≤ -2μV``.
 
@@ -245,7 +105,7 @@ def cascade_lyapunov(formation: Formation, followers: tuple[int, ...]):
     if tuple(followers) != model.followers:
         raise CertificationError(
             f"exact: followers must be {model.followers} (formation order), got {followers}")
-    return _cascade(_tree_edges(formation, model))
+    return _cascade(tree_edges(formation, model))
 
 
 def _masked_logsumexp(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -314,7 +174,7 @@ class _Stepper:
                         self.rows, self.a2_rows, 2 * self.h, sup, d)
 
 
-def _l1_core(edges: _Edges, group: scipy.sparse.csr_matrix, *, step: float,
+def _l1_core(edges: EdgeForest, group: scipy.sparse.csr_matrix, *, step: float,
              tail_rtol: float, horizon_max_s: float | None) -> dict:
     """Proven L1 bounds of every tracked (row, column) pair of ``edges``.
 
@@ -460,7 +320,7 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     Only the pairs (output, channel) with a nonzero response are tracked: channel ``j``
     reaches robot ``i`` only if ``j`` is ``i`` or one of its ancestors. With ``share``
     (default: when it at least halves the pairs), pairs with the same gain signature
-    (see :func:`_signatures`) share one computed response, bounds and witness.
+    (see :func:`.signature_trie`) share one computed response, bounds and witness.
 
     Returns
     -------
@@ -476,11 +336,11 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     model = model or error_model(formation)
     f = model.followers
     m, n = len(f), formation.n
-    tree = _tree_edges(formation, model)
+    tree = tree_edges(formation, model)
     K = model.bounds
     trie, sig = (None, None)
     if share is not False:
-        trie, sig = _signatures(formation, model)
+        trie, sig = signature_trie(formation, model)
         if share is None and 2 * trie.size > int(tree.reach.sum()):
             trie = None
     lower = np.zeros((2 * m, n))
