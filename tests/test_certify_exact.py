@@ -252,4 +252,5 @@ def test_sharing_with_children_listed_before_parents():
     np.testing.assert_allclose(a.lower_bound, b.lower_bound, rtol=1e-12)
     assert all(x <= y * (1 + 1e-12) for x, y in zip(a.lower_bound, b.radius, strict=True))
     assert all(x <= y * (1 + 1e-12) for x, y in zip(b.lower_bound, a.radius, strict=True))
-    assert a.radius[0] == 0.0 and a.radius[3] == a.radius[1]
+    # L is robot 1; c and d share every response (sums differ only in rounding order)
+    assert a.radius[1] == 0.0 and a.radius[3] == pytest.approx(a.radius[0], rel=1e-14)
