@@ -418,11 +418,14 @@ def _blocked_bits(
 @functools.lru_cache(maxsize=64)
 def _window_plan(
     kernels: tuple[CellSpans, ...],
-) -> tuple[tuple[int, int, int, int], tuple[tuple[int, np.ndarray, np.ndarray], ...]]:
-    """Extent and every lookup per level, rows and columns relative to the extent's corner."""
+) -> tuple[tuple[int, int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Extent and every lookup ``(level, row, col)``, rows and columns from the extent's corner."""
     dr_min, dr_max, lo_min, hi_max = _extent(kernels)
-    levels = tuple((lev, dd - dr_min, cc - lo_min) for lev, dd, cc in _planes_by_level(kernels))
-    return (dr_min, dr_max, lo_min, hi_max), levels
+    per = _planes_by_level(kernels)
+    lev = np.concatenate([np.full(dd.size, j) for j, dd, _ in per])
+    dd = np.concatenate([dd for _, dd, _ in per]) - dr_min
+    cc = np.concatenate([cc for _, _, cc in per]) - lo_min
+    return (dr_min, dr_max, lo_min, hi_max), (lev, dd, cc)
 
 
 def _blocked_window(
@@ -443,7 +446,7 @@ def _blocked_window(
     ``dr - dr_min + w``. A few calls per table level, independent of the kernels' rows:
     small windows are bound by NumPy call overhead, not by work.
     """
-    (dr_min, dr_max, lo_min, hi_max), levels = _window_plan(kernels)
+    (dr_min, dr_max, lo_min, hi_max), (lev_all, dd_all, cc_all) = _window_plan(kernels)
     na, nb = a1 - a0, b1 - b0
     w = -(-na // 8)
     nz = w + dr_max - dr_min
@@ -471,26 +474,23 @@ def _blocked_window(
     # Sparse table level by level on the flat rows: a lookup of level j at column c reads
     # only columns c .. c + 2^j - 1 of its own row, so the row tails a flat shift spoils
     # (and leaves unset) are never read.
-    flat = z64.view(np.uint8).reshape(-1)
-    t = flat.reshape(nz, -1)
-    acc = np.zeros((w, nb), dtype=np.uint8)
-    level = 0
-    for lev, dd, cc in levels:
-        while level < lev:
-            s = 1 << level
-            nxt = np.empty_like(flat)
-            np.bitwise_or(flat[:-s], flat[s:], out=nxt[:-s])
-            flat, level = nxt, level + 1
-        t = flat.reshape(nz, -1)
-        st0, st1 = t.strides
-        # view[r, c] is the plane t[r : r + w, c : c + nb] (a sliding window).
-        view = np.ndarray(
-            (t.shape[0] - w + 1, t.shape[1] - nb + 1, w, nb),
-            dtype=np.uint8,
-            buffer=t,
-            strides=(st0, st1, st0, st1),
-        )
-        acc |= np.bitwise_or.reduce(view[dd, cc], axis=0)
+    n_lev = int(lev_all.max()) + 1
+    size = z64.size * 8
+    tab = np.empty((n_lev, size), dtype=np.uint8)
+    tab[0] = z64.view(np.uint8)
+    for j in range(1, n_lev):
+        s = 1 << (j - 1)
+        np.bitwise_or(tab[j - 1, :-s], tab[j - 1, s:], out=tab[j, :-s])
+    c8 = size // nz
+    # view[j, r, c] is the plane T_j[r : r + w, c : c + nb] (a sliding window): all
+    # lookups of all levels in one gather and one OR-reduction.
+    view = np.ndarray(
+        (n_lev, nz - w + 1, c8 - nb + 1, w, nb),
+        dtype=np.uint8,
+        buffer=tab,
+        strides=(size, c8, 1, c8, 1),
+    )
+    acc = np.bitwise_or.reduce(view[lev_all, dd_all, cc_all], axis=0)
     out = np.unpackbits(acc[None], axis=0, count=8, bitorder="little").reshape(8 * w, nb)
     return out[:na].view(bool)
 
