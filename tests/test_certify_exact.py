@@ -188,8 +188,9 @@ def test_shared_signatures_agree_with_per_pair_computation(case):
     assert np.all(alone["lower"][same] <= shared["upper"][same] * (1 + 1e-12))
     np.testing.assert_allclose(shared["upper"][same], alone["upper"][same], rtol=1e-4)
     a, b = certify(f), certify_exact_alone(f)
-    # the default shares whenever it at least halves the tracked pairs
-    assert a.data["shared_responses"] == (2 * shared["responses"] <= alone["responses"])
+    # the default shares when it at least halves the tracked pairs with a small trie
+    assert a.data["shared_responses"] == (2 * shared["responses"] <= alone["responses"]
+                                          and shared["responses"] <= 3 * m)
     assert not b.data["shared_responses"]
     np.testing.assert_allclose(a.radius, b.radius, rtol=RTOL)
     np.testing.assert_allclose(a.lower_bound, b.lower_bound, rtol=1e-12)

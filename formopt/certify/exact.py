@@ -319,8 +319,9 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     frequency content allows (the bounds hold for any step; the step only sets the gap).
     Only the pairs (output, channel) with a nonzero response are tracked: channel ``j``
     reaches robot ``i`` only if ``j`` is ``i`` or one of its ancestors. With ``share``
-    (default: when it at least halves the pairs), pairs with the same gain signature
-    (see :func:`.signature_trie`) share one computed response, bounds and witness.
+    (default: when that at least halves the pairs and the trie has at most ``3m``
+    nodes), pairs with the same gain signature (see :func:`.signature_trie`) share one
+    computed response, bounds and witness.
 
     Returns
     -------
@@ -341,7 +342,9 @@ def l1_norms(formation: Formation, *, step: float = _STEP, tail_rtol: float = _T
     trie, sig = (None, None)
     if share is not False:
         trie, sig = signature_trie(formation, model)
-        if share is None and 2 * trie.size > int(tree.reach.sum()):
+        # the trie's setup (dense expm of its 2M states) must stay within a small factor
+        # of the per-pair one's (2m states)
+        if share is None and (2 * trie.size > int(tree.reach.sum()) or trie.size > 3 * m):
             trie = None
     lower = np.zeros((2 * m, n))
     upper = np.zeros((2 * m, n))
