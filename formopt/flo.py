@@ -470,18 +470,17 @@ def _blocked_window(
         buffer=s64,
         strides=(w * src.shape[1], 8),
     )
-    z64 = np.bitwise_or.reduce(planes << _BIT_SHIFTS, axis=0)
     # Sparse table level by level on the flat rows: a lookup of level j at column c reads
     # only columns c .. c + 2^j - 1 of its own row, so the row tails a flat shift spoils
     # (and leaves unset) are never read.
     n_lev = int(lev_all.max()) + 1
-    size = z64.size * 8
+    size = planes.shape[1] * 8
     tab = np.empty((n_lev, size), dtype=np.uint8)
-    tab[0] = z64.view(np.uint8)
+    np.bitwise_or.reduce(planes << _BIT_SHIFTS, axis=0, out=tab[0].view(np.uint64))
     for j in range(1, n_lev):
         s = 1 << (j - 1)
         np.bitwise_or(tab[j - 1, :-s], tab[j - 1, s:], out=tab[j, :-s])
-    c8 = size // nz
+    c8 = src.shape[1]
     # view[j, r, c] is the plane T_j[r : r + w, c : c + nb] (a sliding window): all
     # lookups of all levels in one gather and one OR-reduction.
     view = np.ndarray(
