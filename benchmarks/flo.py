@@ -1,6 +1,6 @@
 """Speed of formopt.flo against convolution baselines run in the same process.
 
-Usage: ``python benchmarks/flo.py [--quick]``
+Usage: ``python benchmarks/flo.py [--quick] [--wall] [--update-against REV]``
 
 Maps: a 1000 x 1000 random map (boxes, walls and scattered cells; at 0.05 m and at
 0.03 m cells) and the ROS warehouse map (1674 x 1006, 0.03 m). Formation: the paper's
@@ -19,7 +19,9 @@ Baselines, each computing the same exact FLO (checked cell for cell):
     (b2) the single union kernel.
 
 Incremental: a 1 m x 1 m patch of the warehouse changes (33 x 33 cells); time
-``LeaderObstacleMap.update`` against a full recompute.
+``LeaderObstacleMap.update`` against a full recompute. ``--update-against REV`` only
+compares the update of git revision REV's ``formopt/flo.py`` with today's, both as
+ratios to today's full recompute (medians, interleaved).
 """
 
 from __future__ import annotations
@@ -174,6 +176,59 @@ def bench_update(grid: OccupancyGrid, repeat: int, regions=FORMATION, label="") 
     )
 
 
+def update_against(rev: str, grid: OccupancyGrid, rounds: int = 40) -> None:
+    """Median update time of ``rev``'s formopt/flo.py and of today's, same process."""
+    import importlib.util
+    import subprocess
+    import sys
+    import tempfile
+
+    import formopt.flo as now
+
+    root = Path(__file__).resolve().parents[1]
+    text = subprocess.run(
+        ["git", "show", f"{rev}:formopt/flo.py"], cwd=root, check=True, capture_output=True
+    ).stdout
+    with tempfile.NamedTemporaryFile("wb", suffix=".py", delete=False) as f:
+        f.write(text)
+    spec = importlib.util.spec_from_file_location("flo_then", f.name)
+    then = importlib.util.module_from_spec(spec)
+    sys.modules["flo_then"] = then
+    spec.loader.exec_module(then)
+    Path(f.name).unlink()
+    n = int(round(1.0 / grid.resolution_m))
+    rows, cols = grid.shape
+    rng = np.random.default_rng(0)
+    r0, c0 = rows // 2, cols // 3
+    occ, unk = np.array(grid.occupied), np.array(grid.unknown)
+    occ[r0 : r0 + n, c0 : c0 + n] = rng.random((n, n)) < 0.3
+    unk[r0 : r0 + n, c0 : c0 + n] = False
+    new = grid.with_cells(occ, unk)
+    rr, cc = (m.ravel() for m in np.mgrid[r0 : r0 + n, c0 : c0 + n])
+    for label, a, b in (("add", grid, new), ("clear", new, grid)):
+        maps = [
+            mod.leader_obstacles(a, [mod.Disc(d.center, d.radius) for d in FORMATION])
+            for mod in (then, now)
+        ]
+        ref = now.leader_obstacles(b, FORMATION).blocked
+        assert all(np.array_equal(m.update(b, rr, cc).blocked, ref) for m in maps)
+        t = np.empty((3, rounds))
+        for i in range(rounds):
+            for j, m in enumerate(maps):
+                t0 = _CLOCK()
+                for _ in range(10):
+                    m.update(b, rr, cc)
+                t[j, i] = (_CLOCK() - t0) / 10
+            t0 = _CLOCK()
+            now.leader_obstacles(b, FORMATION)
+            t[2, i] = _CLOCK() - t0
+        u_then, u_now, full = np.median(t, axis=1)
+        print(
+            f"{label}: full {full * 1e3:.2f} ms | {rev} update {u_then * 1e3:.3f} ms = "
+            f"{full / u_then:.1f}x | now {u_now * 1e3:.3f} ms = {full / u_now:.1f}x"
+        )
+
+
 def random_map(rng: np.random.Generator, n: int = 1000, h: float = 0.05) -> OccupancyGrid:
     occ = rng.random((n, n)) < 0.002
     for _ in range(150):  # boxes and walls
@@ -187,11 +242,17 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="one repetition each")
     p.add_argument("--wall", action="store_true", help="time wall clock, not process CPU time")
+    p.add_argument(
+        "--update-against", metavar="REV", help="only compare the update with git revision REV"
+    )
     args = p.parse_args()
     global _CLOCK
     if args.wall:
         _CLOCK = time.perf_counter
     print(f"clock: {'wall (perf_counter)' if args.wall else 'process CPU time (process_time)'}")
+    if args.update_against:
+        update_against(args.update_against, load_map(WAREHOUSE))
+        return
     repeat = 1 if args.quick else 3
     bench("random 1000 x 1000", random_map(np.random.default_rng(1), h=0.05), repeat)
     bench("random 1000 x 1000", random_map(np.random.default_rng(1), h=0.03), repeat)
