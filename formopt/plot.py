@@ -204,22 +204,21 @@ def _draw_contours(ax: Axes, grid: OccupancyGrid, nf_values: np.ndarray,
 def plot_map(grid: OccupancyGrid, ax: Axes | None = None, *, title: str | None = "obstacle set O",
              start: Sequence[float] | None = None, goal: Sequence[float] | None = None) -> Figure:
     """The occupancy grid (paper Fig. 4): obstacles black, unknown grey."""
-    fig, ax = _new_axes(ax, _map_figsize(grid))
-    handles = _draw_map(ax, grid, None)
-    if start is not None:
-        ax.plot([start[0]], [start[1]], "o", color="tab:red", ms=7, label="leader start")
-    _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, title)
-    _legend(ax, handles)
-    return fig
+    return _plot_grid(grid, None, ax, title, start, goal)
 
 
 def plot_flo(grid: OccupancyGrid, flo_blocked: np.ndarray, ax: Axes | None = None, *,
              title: str | None = "formation-leader obstacles (FLO)",
              start: Sequence[float] | None = None, goal: Sequence[float] | None = None) -> Figure:
     """The map with the FLO overlaid (paper Fig. 6): where the leader must not be."""
+    return _plot_grid(grid, _grid_mask(flo_blocked, grid, "flo_blocked"), ax, title, start, goal)
+
+
+def _plot_grid(grid: OccupancyGrid, flo: np.ndarray | None, ax: Axes | None,
+               title: str | None, start: Sequence[float] | None,
+               goal: Sequence[float] | None) -> Figure:
     fig, ax = _new_axes(ax, _map_figsize(grid))
-    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles = _draw_map(ax, grid, flo)
     if start is not None:
         ax.plot([start[0]], [start[1]], "o", color="tab:red", ms=7, label="leader start")
     _mark_goal(ax, goal)
