@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_planner_cases import shared_map_and_goal
 
 import formopt._octile as octile_module
 from formopt.cli import main
@@ -257,11 +258,7 @@ def _interpolant_minima(nf) -> int:
 
 @pytest.mark.parametrize("path", ALL_MAPS, ids=lambda p: p.name)
 def test_interpolant_has_no_local_minimum_outside_the_goal_cell(path):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        grid = load_map(path)
-    cells = np.argwhere(~grid.occupied)
-    goal = grid.cell_center(*cells[len(cells) // 3])
+    grid, goal = shared_map_and_goal(path)
     for metric in ("octile", "euclidean"):
         assert _interpolant_minima(navigation_function(grid, goal, metric=metric)) == 0
 
@@ -407,11 +404,7 @@ def test_gradient_bounded_on_every_map(path):
     # thin walls separate values hundreds of metres apart; corner values never mix
     # across them, so the slope stays that of a distance function near obstacles
     # (measured max 2.24 = √5 on these maps, 1.21 in open space)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        grid = load_map(path)
-    cells = np.argwhere(~grid.occupied)
-    goal = grid.cell_center(*cells[len(cells) // 3])
+    grid, goal = shared_map_and_goal(path)
     for metric in ("octile", "euclidean"):
         assert navigation_function(grid, goal, metric=metric).max_gradient_norm() <= 2.25
 

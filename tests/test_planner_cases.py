@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
 import numpy as np
 from scipy import ndimage
 
 from formopt.flo import Disc, LeaderObstacleMap
-from formopt.grid import OccupancyGrid
+from formopt.grid import OccupancyGrid, load_map
 from formopt.navfn import navigation_function
 from formopt.planner import PlannerConfig
 
@@ -14,6 +17,16 @@ H = 0.1  # m, the cell side of every small test map
 # The tests' CLF weight. The consistency check needs only a_max >= (kp/2)·1 (the octile
 # NF's slope); kp = 0.8 also keeps braking at a_max V-decreasing on the interpolant (≤ 2.2).
 CONFIG = PlannerConfig(accel_max=1.0, kp=0.8, speed_max=1.0, control_period_s=0.1)
+
+
+def shared_map_and_goal(path: Path) -> tuple[OccupancyGrid, np.ndarray]:
+    """A map from tests/data (its loader warnings silenced) and a goal at the centre of
+    the free cell a third of the way through its free cells."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(path)
+    cells = np.argwhere(~grid.occupied)
+    return grid, grid.cell_center(*cells[len(cells) // 3])
 
 
 def boxed(rows: int, cols: int) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +14,11 @@ from test_planner_cases import (
     dense_states,
     maps,
     random_map,
+    shared_map_and_goal,
     u_trap,
 )
 
 from formopt.exceptions import InfeasibleError, ScenarioError
-from formopt.grid import load_map
 from formopt.navfn import navigation_function
 from formopt.planner import (
     CellNavigation,
@@ -202,11 +201,7 @@ DATA = Path(__file__).resolve().parent / "data"
 @pytest.mark.parametrize("path", sorted(DATA.rglob("*.yaml")) + sorted(DATA.rglob("*.map")),
                          ids=lambda p: p.name)
 def test_octile_nf_slope_is_at_most_one_on_every_map(path):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        grid = load_map(path)
-    cells = np.argwhere(~grid.occupied)
-    goal = grid.cell_center(*cells[len(cells) // 3])
+    grid, goal = shared_map_and_goal(path)
     nf = navigation_function(grid, goal)
     valid = CellNavigation.build(nf).valid
     g = nf_lipschitz(nf.values, valid, nf.resolution_m)
