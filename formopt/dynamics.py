@@ -140,7 +140,10 @@ class Disturbance:
     injects energy fastest into its error dynamics (a relay that drives the error to a
     resonant limit cycle, the shape of the worst-case input of a damped oscillator).
     From rest it pushes radially outward from the leader (``D_i/‖D_i‖``). The leader's
-    own ``w_1`` pushes along its velocity (lengthening its braking).
+    own ``w_1`` pushes along its velocity (lengthening its braking); a leader that
+    tracks a reference (:mod:`formopt.control`) is pushed by the same relay on its
+    tracking error, ``K_1 ė/‖ė‖`` with ``e = r_1 − r_ref``, and along its velocity (or
+    +x at rest) while ``ė = 0``.
     """
 
     def __init__(self, model: str, law: FormationLaw, offsets: np.ndarray, seed: int,
@@ -155,8 +158,12 @@ class Disturbance:
         self.offsets = offsets
         self._w = np.zeros((law.n, 2))
 
-    def __call__(self, k: int, P: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """Disturbance (n, 2) for step ``k`` at points ``P`` with velocities ``V``."""
+    def __call__(self, k: int, P: np.ndarray, V: np.ndarray,
+                 leader_error: np.ndarray | None = None) -> np.ndarray:
+        """Disturbance (n, 2) for step ``k`` at points ``P`` with velocities ``V``.
+
+        ``leader_error``: the velocity of a tracking leader's error, if it tracks one.
+        """
         n = self.law.n
         if self.model == "none" or not np.any(self.K > 0):
             return np.zeros((n, 2))
@@ -174,4 +181,10 @@ class Disturbance:
         direction = np.where(speed > tiny, dy / np.maximum(speed, tiny), self.outward)
         vl = np.linalg.norm(V[ld])
         direction[ld] = V[ld] / vl if vl > tiny else 0.0
+        if leader_error is not None:
+            se = float(np.linalg.norm(leader_error))
+            if se > tiny:
+                direction[ld] = leader_error / se
+            elif vl <= tiny:
+                direction[ld] = (1.0, 0.0)
         return self.K[:, None] * direction

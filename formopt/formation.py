@@ -48,7 +48,9 @@ class Robot:
     offset : tuple of float
         ``d_i = r_i - r_parent`` in perfect formation, m; ``(0, 0)`` for the leader.
     kp, kd : float
-        PD gains of the edge controller (Example 2.3); ``nan`` for the leader.
+        PD gains of the edge controller (Example 2.3). For the leader: the gains with
+        which a disturbed leader tracks the planner's reference, ``nan`` when not given
+        (then :data:`formopt.certify.tracking.DEFAULT_LEADER_KP`/``KD`` apply).
     disturbance : float
         Bound ``K_i`` on the disturbance ``‖w_i‖``, m/s².
     body_radius : float
@@ -81,16 +83,16 @@ class Robot:
             if value < 0:
                 raise FormationError(f"{where}: {key} must be >= 0, got {value!r}")
             object.__setattr__(self, key, value)
-        if self.parent is None:
-            if offset != (0.0, 0.0):
-                raise FormationError(
-                    f"{where}: the leader has no parent, so its offset must be [0, 0], "
-                    f"got {list(offset)}"
-                )
-            return
+        if self.parent is None and offset != (0.0, 0.0):
+            raise FormationError(
+                f"{where}: the leader has no parent, so its offset must be [0, 0], "
+                f"got {list(offset)}"
+            )
         for key in ("kp", "kd"):
             value = getattr(self, key)
             if isinstance(value, float) and math.isnan(value):
+                if self.parent is None:
+                    continue  # leader: tracking gains optional (formopt.certify.tracking)
                 raise FormationError(f"{where}: {key} is required for a follower")
             value = _number(value, where, key)
             if value <= 0:
@@ -250,6 +252,8 @@ class Formation:
             d: dict[str, Any] = {"name": r.name}
             if r.parent is not None:
                 d.update(parent=r.parent, offset=list(r.offset), kp=r.kp, kd=r.kd)
+            else:  # the leader's tracking gains, when given
+                d.update({k: v for k, v in (("kp", r.kp), ("kd", r.kd)) if not math.isnan(v)})
             d.update(disturbance=r.disturbance, body_radius=r.body_radius)
             robots.append(d)
         return {"mode": self.mode, "leader_accel_max": self.leader_accel_max, "robots": robots}
@@ -294,13 +298,6 @@ def formation_from_mapping(data: Mapping[str, Any], source: str = "formation") -
         if parent is not None and "offset" not in entry:
             raise FormationError(f"{where}: missing key 'offset' (required for a follower)")
         kwargs = {key: entry[key] for key in _ROBOT_KEYS if key in entry}
-        if parent is None:
-            # Gains have no meaning for the leader; accept them if valid, then drop them.
-            for key in ("kp", "kd"):
-                if key in kwargs:
-                    value = _number(kwargs.pop(key), where, key)
-                    if value <= 0:
-                        raise FormationError(f"{where}: {key} must be > 0, got {value!r}")
         robots.append(Robot(**kwargs))
     return Formation(
         robots=tuple(robots),

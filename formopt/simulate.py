@@ -70,6 +70,7 @@ class Setup:
     true_flo: Any
     true_nf: Any
     extent_m: float
+    tracking: Any = None  # the leader's TrackingBounds, None when it is its own reference
 
 
 def required_sensor_range(scenario: Scenario, extent_m: float) -> float:
@@ -93,18 +94,10 @@ def prepare(scenario: Scenario) -> Setup:
     from formopt.navfn import navigation_function
     from formopt.planner import check_consistency, check_reachable
 
-    leader = scenario.formation.leader
-    if leader.disturbance > 0 and scenario.disturbance.model != "none":
-        # The planner brakes the leader open loop: a disturbance on the leader itself can
-        # hold off its braking indefinitely (a creep the FLO does not cover), so such a
-        # run could not be certified. Refuse rather than report an unsafe run as planned.
-        raise InfeasibleError(
-            f"robot {leader.name!r}: the leader's disturbance {leader.disturbance:g} m/s² "
-            f"with [disturbance] model {scenario.disturbance.model!r} is not covered by the "
-            f"closed-loop guarantee (the planner does not reject disturbances on the leader); "
-            f"expected disturbance = 0 for the leader, or model 'none'"
-        )
-    cert = certify(_planning_formation(scenario), method=scenario.certify_method)
+    # A disturbed leader tracks the planner's reference (docs/theory/disturbed-leader.md):
+    # then every region, the leader's tube included, is certified around the reference.
+    tracking = _leader_tracking(scenario)
+    cert = _certify(scenario, tracking)
     regions = tuple(regions_from_certificate(cert))
     extent = max(math.hypot(*r.center) + r.radius for r in regions)
     truth = scenario.grid.with_cells(occupied=true_obstacles(scenario.grid),
@@ -129,7 +122,8 @@ def prepare(scenario: Scenario) -> Setup:
             f"in the free space of the FLO; expected a connected start and goal"
         )
     if scenario.sensor is not None:
-        need = required_sensor_range(scenario, extent)
+        # The sensors ride on the actual robots, up to the tube radius off the reference.
+        need = required_sensor_range(scenario, extent + _tube_radius(tracking))
         if scenario.sensor.range_m < need:
             raise InfeasibleError(
                 f"[sensor] range_m: the braking argument needs a range >= {need:.3f} m "
@@ -140,7 +134,29 @@ def prepare(scenario: Scenario) -> Setup:
     # that what passes here is what the planner can start from and stop at.
     check_reachable(flo, nf, scenario.start, scenario.goal)
     check_consistency(_planner_config(scenario, scenario.planner.kind), nf, flo)
-    return Setup(cert, regions, flo, nf, extent)
+    return Setup(cert, regions, flo, nf, extent, tracking)
+
+
+def _leader_tracking(scenario: Scenario) -> Any:
+    """The leader's tracking bounds (None: no tracking loop, the leader is the reference)."""
+    from formopt.certify.tracking import leader_tracking
+
+    return leader_tracking(scenario.formation, scenario.disturbance.model != "none")
+
+
+def _certify(scenario: Scenario, tracking: Any) -> Any:
+    """The run's certificate: the paper's, or around the reference of a tracking leader."""
+    from formopt.certify import certify
+    from formopt.certify.tracking import certify_tracked
+
+    f = _planning_formation(scenario)
+    if tracking is None:
+        return certify(f, method=scenario.certify_method)
+    return certify_tracked(f, scenario.certify_method, tracking)
+
+
+def _tube_radius(tracking: Any) -> float:
+    return 0.0 if tracking is None else float(tracking.radius)
 
 
 def check_feasible(scenario: Scenario) -> None:
@@ -247,6 +263,7 @@ class SimulationResult:
             "min_clearance_m": float(clear.min()),
             "time_to_goal_s": self.time_to_goal_s,
             "ur_violations": int(self.ur_violation_mask.sum()),
+            "tube_violations": int(self.ur_violation_mask[:, self.leader_index].sum()),
             "planner": self.planner,
             "solve_ms": {
                 "median": float(np.median(ms)) if ms.size else 0.0,
@@ -278,6 +295,25 @@ class SimulationResult:
             "ur_tolerance_m": UR_TOLERANCE_M,
             "robots": robots,
         }
+
+
+def _control_loop(scenario: Scenario, setup: Setup, law: FormationLaw) -> Any:
+    """The tracking / sampled-data controller, or None for the paper's (unchanged) loop."""
+    from formopt.certify.tracking import leader_gains
+    from formopt.control import ControlLoop
+
+    if setup.tracking is None:
+        return None
+    return ControlLoop(law, scenario.dt_s, np.asarray(scenario.start, dtype=float),
+                       leader_gains(scenario.formation), None, scenario.robot)
+
+
+def _disturb(dist: Disturbance, ctl: Any, k: int, P: np.ndarray, V: np.ndarray
+             ) -> np.ndarray:
+    """The disturbance at step ``k``; the worst case pushes a tracking leader's error."""
+    if ctl is None or ctl.tracking is None:
+        return dist(k, P, V)
+    return dist(k, P, V, leader_error=ctl.error_velocity(V))
 
 
 class _Maps:
@@ -349,6 +385,8 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
 
     uni = scenario.robot
     P0 = np.asarray(scenario.start)[None, :] + D
+    ctl = _control_loop(scenario, setup, law)
+    tube: list[np.ndarray] = []  # the reference's positions, with a tracking leader
     if uni is None:
         lin = LinearFormation(law, dt)
         z = np.concatenate([P0.ravel(), np.zeros(2 * n)])
@@ -371,7 +409,9 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     def record(P: np.ndarray, V: np.ndarray, a: np.ndarray, w: np.ndarray) -> None:
         pos.append(P.copy())
         vel.append(V.copy())
-        u = law.accel(P, V, a, w)
+        u = law.accel(P, V, a, w) if ctl is None else ctl.accel(k, P, V, a, w)
+        if ctl is not None:
+            tube.append(ctl.ref.r.copy())
         acc.append(u)
         act.append(np.linalg.norm(u, axis=1) > bound * (1 + ACCEL_TOLERANCE) + 1e-12)
         if uni is None:
@@ -438,12 +478,14 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
             rows, cols = scan(P if uni is None else S[:, :2])
             if maps.update(rows, cols):
                 planner = planner.with_maps(maps.flo, maps.nf)
-        step = planner.step(P[ld].copy(), V[ld].copy())
+        # The planner steers the reference (the leader itself unless it tracks one).
+        R, VR = (P[ld], V[ld]) if ctl is None else (ctl.ref.r, ctl.ref.v)
+        step = planner.step(R.copy(), VR.copy())
         a = np.asarray(step.accel, dtype=float).reshape(2)
         a_over = float(np.linalg.norm(a)) > a_max * (1 + ACCEL_TOLERANCE)
         ctl_t.append(k * dt)
         # The planner's own CLF on its current maps: what its V̇ ≤ 0 check guarantees.
-        vnow.append(float(planner.problem.clf(P[ld], V[ld])))
+        vnow.append(float(planner.problem.clf(R, VR)))
         ctl_a.append(a)
         vals.append(float(step.value))
         dvals.append(float(step.discrete_value))
@@ -454,18 +496,23 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         adm.append(int(step.admissible))
         plans.append(np.asarray(step.plan_positions, dtype=float))
         for _ in range(m):
-            w = dist(k, P, V)
+            w = _disturb(dist, ctl, k, P, V)
             record(P, V, a, w)
             act[-1][ld] |= a_over
             if uni is None:
-                z = lin.step(z, lin.inputs(a, w))
+                z = (lin.step(z, lin.inputs(a, w)) if ctl is None
+                     else ctl.step_linear(z, k, a, w))
                 P, V = z[: 2 * n].reshape(n, 2), z[2 * n :].reshape(n, 2)
             else:
-                S, sat, _, _ = rk.step(S, a, w)
+                if ctl is None:
+                    S, sat, _, _ = rk.step(S, a, w)
+                else:
+                    S, sat = ctl.step_unicycle(S, k, a, w)
                 act[-1] = act[-1] | sat
                 P, V = point_state(S, uni.offset_m)
             k += 1
-            if at_goal(P[ld]) and np.linalg.norm(V[ld]) <= tol:
+            R, VR = (P[ld], V[ld]) if ctl is None else (ctl.ref.r, ctl.ref.v)
+            if at_goal(R) and np.linalg.norm(VR) <= tol:
                 reached, t_goal = True, round(k * dt, 9)
                 break
         if bar is not None:
@@ -478,6 +525,11 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
 
     positions = np.array(pos)
     bodies = np.array(body)
+    radius = np.asarray(cert.radius, dtype=float)
+    deviation = deviations(positions, ld, D)
+    if ctl is not None:
+        # Every certified place is around the reference: r_ref + D_i (the leader's tube).
+        deviation = np.linalg.norm(positions - np.array(tube)[:, None, :] - D[None], axis=2)
     truth = true_obstacles(scenario.grid)
     clearance = ObstacleDistance(scenario.grid, truth).clearance(bodies)
     return SimulationResult(
@@ -489,9 +541,9 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         names=f.names,
         body_radius=f.body_radii(),
         planning_body_radius=np.asarray(cert.body_radius, dtype=float),
-        radius=np.asarray(cert.radius, dtype=float),
+        radius=radius,
         offsets_from_leader=D,
-        deviation=deviations(positions, ld, D),
+        deviation=deviation,
         clearance=clearance,
         accel=np.array(acc),
         actuator_violation=np.array(act),
