@@ -89,7 +89,6 @@ def required_sensor_range(scenario: Scenario, extent_m: float) -> float:
 
 def prepare(scenario: Scenario) -> Setup:
     """Certify, build the true FLO and NF, and check feasibility (see :func:`check_feasible`)."""
-    from formopt.certify import certify
     from formopt.flo import leader_obstacles, regions_from_certificate
     from formopt.navfn import navigation_function
     from formopt.planner import check_consistency, check_reachable

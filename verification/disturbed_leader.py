@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             ok = (s["reached_goal"] and s["collisions"] == 0 and s["ur_violations"] == 0
                   and s["tube_violations"] == 0)
             bad += not ok
-            print(f"{path.name:24s} {model:6s} K1={lead['certified_radius_m'] and sc.formation.leader.disturbance:.3f} "
+            print(f"{path.name:24s} {model:6s} K1={sc.formation.leader.disturbance:.3f} "
                   f"goal={s['reached_goal']!s:5s} t={s['time_to_goal_s']} coll={s['collisions']} "
                   f"ur={s['ur_violations']} tube={s['tube_violations']} "
                   f"rho={lead['certified_radius_m']:.4f} max_tube={lead['max_deviation_m']:.4f} "

@@ -30,7 +30,8 @@ from formopt.exceptions import CertificationError
 from formopt.formation import Formation, Robot
 
 __all__ = ["DEFAULT_LEADER_KP", "DEFAULT_LEADER_KD", "TrackingBounds", "edge_l1",
-           "tracking_bounds", "leader_gains", "leader_tracking", "reference_formation", "certify_tracked"]
+           "tracking_bounds", "leader_gains", "leader_tracking", "reference_formation",
+           "certify_tracked"]
 
 #: Default tracking gains of a disturbed leader whose formation entry sets none:
 #: critically damped at ω = 2 rad/s (ρ₁ = K₁/4, acceleration gain 1 + 1 + 2e⁻²).
