@@ -567,4 +567,5 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         nf=maps.nf,
         known=None if known is None else known.known,
         scans=scans,
+        extras={} if ctl is None else {"reference_positions": np.array(tube)},
     )

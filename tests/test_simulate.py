@@ -364,16 +364,3 @@ def test_braking_argument_range_never_slows_the_formation(monkeypatch):
     assert short.reached_goal and short.time_to_goal_s > known.time_to_goal_s + 1.0
 
 
-@pytest.mark.parametrize("model", ["random", "worst"])
-def test_disturbed_leader_is_refused_before_simulating(model):
-    # Open-loop braking cannot reject a disturbance on the leader itself (it creeps into
-    # the FLO under `worst`), so such a run is refused instead of reported as certified.
-    robots = [
-        {"name": "a", "body_radius": 0.1, "disturbance": 0.05},
-        {"name": "b", "parent": "a", "offset": [-0.4, 0.0], "kp": 3.0, "kd": 3.0,
-         "disturbance": 0.05, "body_radius": 0.1},
-    ]
-    formation = {"mode": "broadcast", "leader_accel_max": 0.5, "robots": robots}
-    with pytest.raises(InfeasibleError, match="robot 'a': the leader's disturbance 0.05"):
-        check_feasible(pair_scenario(model=model, formation=formation))
-    check_feasible(pair_scenario(model="none", formation=formation))

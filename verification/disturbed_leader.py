@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from formopt.exceptions import InfeasibleError
 from formopt.scenario import DisturbanceSettings, Scenario, load_scenario
 from formopt.simulate import simulate
 
@@ -40,15 +41,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("files", nargs="*", type=Path)
     ap.add_argument("--fraction", type=float, default=0.1)
     ap.add_argument("--models", default="worst,random")
+    ap.add_argument("--method", default=None, help="override [certify] method")
     args = ap.parse_args(argv)
     files = args.files or [ROOT / "examples" / f"{x}.toml" for x in EXAMPLES]
     bad = 0
     for path in files:
         base = load_scenario(path)
+        if args.method:
+            base = dataclasses.replace(base, certify_method=args.method)
         for model in args.models.split(","):
             sc = disturbed(base, args.fraction, model)
             t0 = time.perf_counter()
-            res = simulate(sc)
+            try:
+                res = simulate(sc)
+            except InfeasibleError as exc:
+                bad += 1
+                print(f"{path.name:24s} {model:6s} refused: {exc}", flush=True)
+                continue
             s = res.summary()
             lead = s["robots"][res.leader_index]
             ok = (s["reached_goal"] and s["collisions"] == 0 and s["ur_violations"] == 0
