@@ -19,6 +19,7 @@ unknown key is rejected by name)::
     [robot]     model = "unicycle", offset_m, mass, inertia, force_max, torque_max,
                 heading_rad                   # omit for double integrators
     [certify]   method = "exact"              # certification method of the regions
+    [controller] period_s                     # sampled-data feedback (omit: continuous)
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ CERTIFY_METHODS = ("paper", "lemma", "ellipsoid", "exact")
 _TOP_KEYS = (
     "map", "map_resolution_m", "start", "goal", "formation", "duration_s", "dt_s",
     "goal_tolerance_m", "planner", "disturbance", "sensor", "robot", "certify",
+    "controller",
 )
 _REQUIRED = ("map", "start", "goal", "formation", "duration_s", "dt_s")
 _PLANNER_KEYS = ("kind", "control_period_s", "speed_max", "kp")
@@ -61,6 +63,7 @@ _DISTURBANCE_KEYS = ("model", "seed")
 _SENSOR_KEYS = ("range_m",)
 _ROBOT_KEYS = ("model", "offset_m", "mass", "inertia", "force_max", "torque_max", "heading_rad")
 _CERTIFY_KEYS = ("method",)
+_CONTROLLER_KEYS = ("period_s",)
 # A control period must be a whole number of simulation steps, up to rounding.
 _PERIOD_RATIO_TOL = 1e-9
 
@@ -198,6 +201,10 @@ class Scenario:
     source : Path or None
         The scenario file, for messages.
     map_path : Path or None
+    controller_period_s : float or None
+        ``[controller] period_s``: every feedback is computed at this period and held
+        (``docs/theory/sampled-data.md``); a whole multiple of ``dt_s`` dividing the
+        planner's period. ``None``: continuous-time feedback (the exact integration).
     """
 
     grid: OccupancyGrid
@@ -214,6 +221,7 @@ class Scenario:
     goal_tolerance_m: float = 0.1
     source: Path | None = None
     map_path: Path | None = None
+    controller_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, OccupancyGrid):
@@ -243,6 +251,8 @@ class Scenario:
                 f"[planner] control_period_s: expected a whole multiple of dt_s = {self.dt_s}, "
                 f"got {self.planner.control_period_s}"
             )
+        if self.controller_period_s is not None:
+            _check_controller_period(self)
         if self.duration_s < self.planner.control_period_s:
             raise ScenarioError(
                 f"duration_s: expected at least one control period "
@@ -283,7 +293,23 @@ class Scenario:
             "sensor": None if self.sensor is None else {"range_m": self.sensor.range_m},
             "robot": None if self.robot is None else self.robot.to_dict(),
             "certify": {"method": self.certify_method},
+            "controller": None if self.controller_period_s is None
+            else {"period_s": self.controller_period_s},
         }
+
+
+def _check_controller_period(sc: Scenario) -> None:
+    """``[controller] period_s``: a whole number of steps, a whole number per control period."""
+    T = _num(sc.controller_period_s, "[controller] period_s", positive=True)
+    object.__setattr__(sc, "controller_period_s", T)
+    for what, big, small in (("a whole multiple of dt_s", T, sc.dt_s),
+                             ("a whole divisor of [planner] control_period_s",
+                              sc.planner.control_period_s, T)):
+        ratio = big / small
+        if ratio < 1 - _PERIOD_RATIO_TOL or abs(ratio - round(ratio)) > _PERIOD_RATIO_TOL * ratio:
+            raise ScenarioError(
+                f"[controller] period_s: expected {what} (dt_s = {sc.dt_s}, control_period_s "
+                f"= {sc.planner.control_period_s}), got {T}")
 
 
 def _load_grid(path: Path, resolution: float | None) -> OccupancyGrid:
@@ -358,6 +384,7 @@ def scenario_from_mapping(
             raise ScenarioError("[robot]: missing key 'offset_m'")
         robot = UnicycleParams(**rtab)
     ctab = _check_keys(data.get("certify", {}), _CERTIFY_KEYS, "[certify]")
+    ktab = _check_keys(data.get("controller", {}), _CONTROLLER_KEYS, "[controller]")
     if extra:
         _validate_planner(planner, formation)
 
@@ -376,6 +403,7 @@ def scenario_from_mapping(
         goal_tolerance_m=data.get("goal_tolerance_m", 0.1),
         source=source,
         map_path=map_path,
+        controller_period_s=ktab.get("period_s"),
     )
 
 

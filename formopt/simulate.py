@@ -149,9 +149,24 @@ def _certify(scenario: Scenario, tracking: Any) -> Any:
     from formopt.certify.tracking import certify_tracked
 
     f = _planning_formation(scenario)
+    if scenario.controller_period_s is not None:
+        return _certify_sampled(scenario, f, tracking)
     if tracking is None:
         return certify(f, method=scenario.certify_method)
     return certify_tracked(f, scenario.certify_method, tracking)
+
+
+def _certify_sampled(scenario: Scenario, f: Formation, tracking: Any) -> Any:
+    """The sampled-data certificate (``[controller] period_s``; docs/theory/sampled-data.md)."""
+    from formopt.certify.sampled import certify_sampled
+
+    if scenario.certify_method != "exact":
+        raise InfeasibleError(
+            f"[controller] period_s: the sampled-data loop is certified by the exact "
+            f"method only; expected [certify] method = 'exact', got "
+            f"{scenario.certify_method!r}")
+    gains = None if tracking is None else (tracking.kp, tracking.kd)
+    return certify_sampled(f, scenario.controller_period_s, gains)
 
 
 def _tube_radius(tracking: Any) -> float:
@@ -301,10 +316,13 @@ def _control_loop(scenario: Scenario, setup: Setup, law: FormationLaw) -> Any:
     from formopt.certify.tracking import leader_gains
     from formopt.control import ControlLoop
 
-    if setup.tracking is None:
+    T = scenario.controller_period_s
+    if setup.tracking is None and T is None:
         return None
+    gains = None if setup.tracking is None else leader_gains(scenario.formation)
+    period = None if T is None else int(round(T / scenario.dt_s))
     return ControlLoop(law, scenario.dt_s, np.asarray(scenario.start, dtype=float),
-                       leader_gains(scenario.formation), None, scenario.robot)
+                       gains, period, scenario.robot)
 
 
 def _disturb(dist: Disturbance, ctl: Any, k: int, P: np.ndarray, V: np.ndarray
@@ -385,6 +403,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     uni = scenario.robot
     P0 = np.asarray(scenario.start)[None, :] + D
     ctl = _control_loop(scenario, setup, law)
+    tracked = ctl is not None and ctl.tracking is not None
     tube: list[np.ndarray] = []  # the reference's positions, with a tracking leader
     if uni is None:
         lin = LinearFormation(law, dt)
@@ -409,7 +428,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         pos.append(P.copy())
         vel.append(V.copy())
         u = law.accel(P, V, a, w) if ctl is None else ctl.accel(k, P, V, a, w)
-        if ctl is not None:
+        if tracked:
             tube.append(ctl.ref.r.copy())
         acc.append(u)
         act.append(np.linalg.norm(u, axis=1) > bound * (1 + ACCEL_TOLERANCE) + 1e-12)
@@ -478,7 +497,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
             if maps.update(rows, cols):
                 planner = planner.with_maps(maps.flo, maps.nf)
         # The planner steers the reference (the leader itself unless it tracks one).
-        R, VR = (P[ld], V[ld]) if ctl is None else (ctl.ref.r, ctl.ref.v)
+        R, VR = (ctl.ref.r, ctl.ref.v) if tracked else (P[ld], V[ld])
         step = planner.step(R.copy(), VR.copy())
         a = np.asarray(step.accel, dtype=float).reshape(2)
         a_over = float(np.linalg.norm(a)) > a_max * (1 + ACCEL_TOLERANCE)
@@ -510,7 +529,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
                 act[-1] = act[-1] | sat
                 P, V = point_state(S, uni.offset_m)
             k += 1
-            R, VR = (P[ld], V[ld]) if ctl is None else (ctl.ref.r, ctl.ref.v)
+            R, VR = (ctl.ref.r, ctl.ref.v) if tracked else (P[ld], V[ld])
             if at_goal(R) and np.linalg.norm(VR) <= tol:
                 reached, t_goal = True, round(k * dt, 9)
                 break
@@ -526,7 +545,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
     bodies = np.array(body)
     radius = np.asarray(cert.radius, dtype=float)
     deviation = deviations(positions, ld, D)
-    if ctl is not None:
+    if tracked:
         # Every certified place is around the reference: r_ref + D_i (the leader's tube).
         deviation = np.linalg.norm(positions - np.array(tube)[:, None, :] - D[None], axis=2)
     truth = true_obstacles(scenario.grid)
@@ -567,5 +586,5 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         nf=maps.nf,
         known=None if known is None else known.known,
         scans=scans,
-        extras={} if ctl is None else {"reference_positions": np.array(tube)},
+        extras={"reference_positions": np.array(tube)} if tracked else {},
     )
