@@ -5,6 +5,11 @@ run is repeated under ``worst`` and ``random``; printed per run: goal reached,
 collisions, UR violations, tube violations, the tube radius and the largest tube error.
 
     .venv/bin/python verification/disturbed_leader.py [--fraction 0.1] [files...]
+    .venv/bin/python verification/disturbed_leader.py --movingai arena.map arena.map.scen
+
+``--movingai MAP SCEN`` (names under ../shared/data/movingai) runs ``--count`` tasks of
+the ``.scen`` file (lengths 10-60 cells, spread over the file) with a two-robot
+formation (1 m cells), alternating follow and broadcast mode.
 """
 
 from __future__ import annotations
@@ -16,10 +21,12 @@ import time
 from pathlib import Path
 
 from formopt.exceptions import InfeasibleError
-from formopt.scenario import DisturbanceSettings, Scenario, load_scenario
+from formopt.grid import load_map
+from formopt.scenario import DisturbanceSettings, Scenario, load_scenario, scenario_from_mapping
 from formopt.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
+MOVINGAI = ROOT.parent / "shared" / "data" / "movingai"
 EXAMPLES = ("u_trap", "paper", "sensing_clutter", "unicycle", "narrow_passage",
             "turtlebot3_world")
 
@@ -35,6 +42,48 @@ def disturbed(sc: Scenario, fraction: float, model: str, seed: int = 0) -> Scena
                                disturbance=DisturbanceSettings(model=model, seed=seed))
 
 
+def movingai_scenarios(map_name: str, scen_name: str, count: int) -> list[tuple[str, Scenario]]:
+    """``count`` tasks of a Moving AI ``.scen`` file as two-robot scenarios.
+
+    Tasks whose undisturbed run is already infeasible (start or goal cell next to a wall:
+    with 1 m cells the FLO blocks it) are skipped, so that any refusal printed is due to
+    the disturbed leader.
+    """
+    from formopt.simulate import check_feasible
+
+    grid = load_map(MOVINGAI / map_name)
+    top = grid.rows - 1
+    lines = [ln.split() for ln in (MOVINGAI / scen_name).read_text().splitlines()[1:]
+             if ln.strip()]
+    tasks = [f for f in lines if 10 <= float(f[8]) <= 60]
+    step = max(1, len(tasks) // max(4 * count, 1))
+    out: list[tuple[str, Scenario]] = []
+    for f in tasks[::step]:
+        if len(out) >= count:
+            break
+        k = len(out)
+        sx, sy, gx, gy = (int(v) for v in f[4:8])
+        start = grid.cell_center(top - sy, sx).tolist()
+        goal = grid.cell_center(top - gy, gx).tolist()
+        mode = "follow" if k % 2 else "broadcast"
+        data = {
+            "start": start, "goal": goal, "duration_s": 200.0, "dt_s": 0.01,
+            "formation": {"mode": mode, "leader_accel_max": 1.0, "robots": [
+                {"name": "lead", "body_radius": 0.2},
+                {"name": "f", "parent": "lead", "offset": [-0.3, 0.0], "kp": 4.0, "kd": 4.0,
+                 "disturbance": 0.05, "body_radius": 0.1}]},
+            "planner": {"kind": "discrete", "control_period_s": 0.1, "speed_max": 1.0,
+                        "kp": 1.0},
+        }
+        sc = scenario_from_mapping(data, MOVINGAI, grid=grid)
+        try:
+            check_feasible(sc)
+        except InfeasibleError:
+            continue
+        out.append((f"{map_name}#{k}:{mode}", sc))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the campaign; exit 1 if any run fails a target."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -42,13 +91,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fraction", type=float, default=0.1)
     ap.add_argument("--models", default="worst,random")
     ap.add_argument("--method", default=None, help="override [certify] method")
+    ap.add_argument("--movingai", nargs=2, metavar=("MAP", "SCEN"))
+    ap.add_argument("--count", type=int, default=6)
+    ap.add_argument("--period", type=float, default=None, help="[controller] period_s")
     args = ap.parse_args(argv)
-    files = args.files or [ROOT / "examples" / f"{x}.toml" for x in EXAMPLES]
+    if args.movingai:
+        runs = movingai_scenarios(*args.movingai, args.count)
+    else:
+        files = args.files or [ROOT / "examples" / f"{x}.toml" for x in EXAMPLES]
+        runs = [(p.name, load_scenario(p)) for p in files]
     bad = 0
-    for path in files:
-        base = load_scenario(path)
+    for label, base in runs:
         if args.method:
             base = dataclasses.replace(base, certify_method=args.method)
+        if args.period:
+            base = dataclasses.replace(base, controller_period_s=args.period)
         for model in args.models.split(","):
             sc = disturbed(base, args.fraction, model)
             t0 = time.perf_counter()
@@ -56,14 +113,14 @@ def main(argv: list[str] | None = None) -> int:
                 res = simulate(sc)
             except InfeasibleError as exc:
                 bad += 1
-                print(f"{path.name:24s} {model:6s} refused: {exc}", flush=True)
+                print(f"{label:24s} {model:6s} refused: {exc}", flush=True)
                 continue
             s = res.summary()
             lead = s["robots"][res.leader_index]
             ok = (s["reached_goal"] and s["collisions"] == 0 and s["ur_violations"] == 0
                   and s["tube_violations"] == 0)
             bad += not ok
-            print(f"{path.name:24s} {model:6s} K1={sc.formation.leader.disturbance:.3f} "
+            print(f"{label:24s} {model:6s} K1={sc.formation.leader.disturbance:.3f} "
                   f"goal={s['reached_goal']!s:5s} t={s['time_to_goal_s']} coll={s['collisions']} "
                   f"ur={s['ur_violations']} tube={s['tube_violations']} "
                   f"rho={lead['certified_radius_m']:.4f} max_tube={lead['max_deviation_m']:.4f} "
