@@ -8,8 +8,9 @@ collisions, UR violations, tube violations, the tube radius and the largest tube
     .venv/bin/python verification/disturbed_leader.py --movingai arena.map arena.map.scen
 
 ``--movingai MAP SCEN`` (names under ../shared/data/movingai) runs ``--count`` tasks of
-the ``.scen`` file (lengths 10-60 cells, spread over the file) with a two-robot
-formation (1 m cells), alternating follow and broadcast mode.
+the ``.scen`` file (lengths 10-60 cells, spread over the file; seeded random pairs of
+open cells when too few tasks are feasible) with a two-robot formation (1 m cells),
+alternating follow and broadcast mode.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from formopt.exceptions import InfeasibleError
 from formopt.grid import load_map
@@ -56,9 +59,27 @@ def movingai_scenarios(map_name: str, scen_name: str, count: int) -> list[tuple[
     lines = [ln.split() for ln in (MOVINGAI / scen_name).read_text().splitlines()[1:]
              if ln.strip()]
     tasks = [f for f in lines if 10 <= float(f[8]) <= 60]
-    step = max(1, len(tasks) // max(4 * count, 1))
+    blocked = grid.blocked
+
+    def open_cell(r: int, c: int) -> bool:  # the cell and its 8 neighbours are free
+        r0, c0 = max(r - 1, 0), max(c - 1, 0)
+        return r > 0 and c > 0 and not blocked[r0:r + 2, c0:c + 2].any()
+
+    tasks = [f for f in tasks if open_cell(top - int(f[5]), int(f[4]))
+             and open_cell(top - int(f[7]), int(f[6]))]
+    # The .scen tasks mostly start next to a wall (infeasible for any formation at 1 m
+    # cells); fill up with seeded random pairs of open cells 10-60 cells apart.
+    rng = np.random.default_rng(0)
+    rr, cc = np.nonzero(~blocked)
+    for _ in range(2000):
+        a, b = rng.integers(rr.size, size=2)
+        d = float(np.hypot(rr[a] - rr[b], cc[a] - cc[b]))
+        if 10 <= d <= 60 and open_cell(rr[a], cc[a]) and open_cell(rr[b], cc[b]):
+            tasks.append(["-", "-", "-", "-", str(cc[a]), str(top - rr[a]), str(cc[b]),
+                          str(top - rr[b]), str(d)])
+    step = max(1, len(tasks) // max(count, 1))
     out: list[tuple[str, Scenario]] = []
-    for f in tasks[::step]:
+    for f in tasks[::step] + tasks:
         if len(out) >= count:
             break
         k = len(out)
