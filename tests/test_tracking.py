@@ -209,3 +209,14 @@ def test_leader_without_disturbance_runs_as_before():
     assert np.all(res.deviation[:, 0] == 0.0)
     s = res.summary()
     assert s["tube_violations"] == 0 and s["robots"][0]["certified_radius_m"] == 0.0
+
+
+@pytest.mark.parametrize("method", ["paper", "lemma", "ellipsoid"])
+@pytest.mark.parametrize("mode", ["broadcast", "follow"])
+def test_every_method_bounds_the_exact_worst_case_around_the_reference(method, mode):
+    f = _pair(mode)
+    tb = leader_tracking(f, disturbed=True)
+    exact = certify_tracked(f, "exact", tb)
+    other = certify_tracked(f, method, tb)
+    assert other.method == method
+    assert np.all(np.asarray(other.radius) >= np.asarray(exact.lower_bound) * (1 - 1e-9))
