@@ -75,11 +75,15 @@ def _witness_run(f: Formation, T: float, dt: float, robot: int, periods: int):
     D = f.offsets_from_leader()
     z = np.concatenate([D.ravel(), np.zeros(2 * n)])
     K = np.array([r.disturbance for r in f.robots])
+    ld = f.leader_index
     dev = []
     steps = int(round(t_end / dt))
     for k in range(steps):
         w = np.zeros((n, 2))
-        w[:, 0] = K * np.sign(kernel((k + 0.5) * dt)[:n])
+        ker = kernel((k + 0.5) * dt)
+        w[:, 0] = K * np.sign(ker[:n])
+        if f.mode == "follow":  # the plan's channel: the untracked leader's u_1 = a + w_1
+            w[ld, 0] += f.leader_accel_max * np.sign(ker[n])
         z = loop.step_linear(z, k, np.zeros(2), w)
         P = z[: 2 * n].reshape(n, 2)
         dev.append(np.linalg.norm(P - P[0] - D, axis=1))
@@ -136,3 +140,14 @@ def test_controller_period_is_validated():
                    certify={"method": "lemma"})
     with pytest.raises(InfeasibleError, match="exact method only"):
         simulate(sc)
+
+
+def test_worst_case_in_follow_mode_reaches_the_sampled_bound():
+    # A follow-mode chain (the plan's acceleration drives it too), end robot, 0.05 s.
+    from verification.cases import chain
+
+    f = chain(4, kp=4.0, kd=4.0, disturbance=0.05)
+    cert = certify_sampled(f, 0.05)
+    dev, _ = _witness_run(f, 0.05, dt=0.001, robot=3, periods=200)
+    assert np.all(dev <= np.asarray(cert.radius)[None] + 1e-9)
+    assert dev[-1, 3] >= 0.99 * cert.lower_bound[3]
