@@ -122,7 +122,7 @@ def prepare(scenario: Scenario) -> Setup:
         )
     if scenario.sensor is not None:
         # The sensors ride on the actual robots, up to the tube radius off the reference.
-        need = required_sensor_range(scenario, extent + _tube_radius(tracking))
+        need = required_sensor_range(scenario, extent + _tube_radius(scenario, cert, tracking))
         if scenario.sensor.range_m < need:
             raise InfeasibleError(
                 f"[sensor] range_m: the braking argument needs a range >= {need:.3f} m "
@@ -169,8 +169,9 @@ def _certify_sampled(scenario: Scenario, f: Formation, tracking: Any) -> Any:
     return certify_sampled(f, scenario.controller_period_s, gains)
 
 
-def _tube_radius(tracking: Any) -> float:
-    return 0.0 if tracking is None else float(tracking.radius)
+def _tube_radius(scenario: Scenario, cert: Any, tracking: Any) -> float:
+    """The leader's certified distance from the reference (its certificate radius)."""
+    return 0.0 if tracking is None else float(cert.radius[scenario.formation.leader_index])
 
 
 def check_feasible(scenario: Scenario) -> None:
@@ -543,7 +544,6 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
 
     positions = np.array(pos)
     bodies = np.array(body)
-    radius = np.asarray(cert.radius, dtype=float)
     deviation = deviations(positions, ld, D)
     if tracked:
         # Every certified place is around the reference: r_ref + D_i (the leader's tube).
@@ -559,7 +559,7 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         names=f.names,
         body_radius=f.body_radii(),
         planning_body_radius=np.asarray(cert.body_radius, dtype=float),
-        radius=radius,
+        radius=np.asarray(cert.radius, dtype=float),
         offsets_from_leader=D,
         deviation=deviation,
         clearance=clearance,
