@@ -11,11 +11,17 @@ The law is affine in the state ``z = (r, ṙ)`` and the held inputs ``q = (a_1, 
 constant (zero-order hold), via the matrix exponential of the augmented system.
 :class:`UnicycleFormation` integrates the dynamic unicycles with RK4, evaluating the
 same control law and the exact feedback linearisation at every RK4 stage.
+
+:class:`Plant` is the one interface the simulator drives: the formation's state, its
+controlled points, its bodies, and a step with the leader's command and the
+disturbance held. :func:`make_plant` builds the double-integrator
+(:class:`DoubleIntegratorPlant`) or unicycle (:class:`UnicyclePlant`) formation.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import expm
@@ -29,7 +35,16 @@ from formopt.robot import (
     unicycle_derivative,
 )
 
-__all__ = ["FormationLaw", "LinearFormation", "UnicycleFormation", "Disturbance"]
+__all__ = [
+    "FormationLaw",
+    "LinearFormation",
+    "UnicycleFormation",
+    "Disturbance",
+    "Plant",
+    "DoubleIntegratorPlant",
+    "UnicyclePlant",
+    "make_plant",
+]
 
 
 class FormationLaw:
@@ -175,3 +190,92 @@ class Disturbance:
         vl = np.linalg.norm(V[ld])
         direction[ld] = V[ld] / vl if vl > tiny else 0.0
         return self.K[:, None] * direction
+
+
+class Plant(Protocol):
+    """A formation in closed loop with its PD law, advanced one simulation step at a time.
+
+    ``points()`` are the controlled points the law and the certificate govern;
+    ``bodies()`` the centres of the discs that must avoid obstacles (the same points
+    for double integrators, the wheel-axis centres for unicycles).
+    """
+
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of the controlled points, each (n, 2)."""
+        ...  # pragma: no cover - protocol
+
+    def bodies(self) -> np.ndarray:
+        """Body centres (n, 2)."""
+        ...  # pragma: no cover - protocol
+
+    def headings(self) -> np.ndarray | None:
+        """Headings (n,), rad, or ``None`` for point robots."""
+        ...  # pragma: no cover - protocol
+
+    def step(self, a: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Advance one step with ``a_1`` and ``w`` held; return actuator saturation (n,)."""
+        ...  # pragma: no cover - protocol
+
+
+class DoubleIntegratorPlant:
+    """Point robots ``r̈_i = u_i``, integrated exactly (:class:`LinearFormation`)."""
+
+    def __init__(self, law: FormationLaw, dt_s: float, points: np.ndarray) -> None:
+        self._lin = LinearFormation(law, dt_s)
+        self._n = law.n
+        self._z = np.concatenate([np.asarray(points, dtype=float).ravel(),
+                                  np.zeros(2 * law.n)])
+        self._none = np.zeros(law.n, dtype=bool)
+
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (views of the state), each (n, 2)."""
+        n = self._n
+        return self._z[: 2 * n].reshape(n, 2), self._z[2 * n :].reshape(n, 2)
+
+    def bodies(self) -> np.ndarray:
+        """The points themselves (n, 2)."""
+        return self.points()[0]
+
+    def headings(self) -> None:
+        """Point robots have no heading."""
+        return None
+
+    def step(self, a: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Exact zero-order-hold step; point robots never saturate."""
+        self._z = self._lin.step(self._z, self._lin.inputs(a, w))
+        return self._none
+
+
+class UnicyclePlant:
+    """Dynamic unicycles driven through their off-axis points (:class:`UnicycleFormation`)."""
+
+    def __init__(self, law: FormationLaw, params: UnicycleParams, dt_s: float,
+                 points: np.ndarray) -> None:
+        self._rk = UnicycleFormation(law, params, dt_s)
+        self._offset = params.offset_m
+        self._S = self._rk.initial(np.asarray(points, dtype=float))
+
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of the off-axis points, each (n, 2)."""
+        return point_state(self._S, self._offset)
+
+    def bodies(self) -> np.ndarray:
+        """Wheel-axis centres (n, 2)."""
+        return self._S[:, :2]
+
+    def headings(self) -> np.ndarray:
+        """Headings (n,), rad."""
+        return self._S[:, 2]
+
+    def step(self, a: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """RK4 step; where force or torque saturated (the linearisation then breaks)."""
+        self._S, saturated, _, _ = self._rk.step(self._S, a, w)
+        return saturated
+
+
+def make_plant(law: FormationLaw, robot: UnicycleParams | None, dt_s: float,
+               points: np.ndarray) -> DoubleIntegratorPlant | UnicyclePlant:
+    """The formation at rest with its controlled points at ``points`` (n, 2)."""
+    if robot is None:
+        return DoubleIntegratorPlant(law, dt_s, points)
+    return UnicyclePlant(law, robot, dt_s, points)

@@ -46,8 +46,13 @@ __all__ = [
     "paper_grid",
     "pgm_bytes",
     "write_inputs",
+    "PASSAGE_X",
     "free_intervals",
     "ridge_y",
+    "single_slot_y",
+    "passage_claim",
+    "gains_text",
+    "fraction_text",
     "MethodResult",
     "PaperReproduction",
     "reproduce",
@@ -70,6 +75,7 @@ START = (2.5, 3.0)
 # come to rest on it.
 GOAL = (13.05, 5.05)
 SLOT_XY = (7.0, 5.0)
+PASSAGE_X = 5.4          # the wall's centre line, where the double passage is
 RIDGE_X = (8.0, 9.0)
 
 FORMATION_TOML = """\
@@ -226,6 +232,55 @@ def ridge_y(nf_values: np.ndarray, grid: OccupancyGrid, x: float,
     return None if best is None else float(ys[best[1]].mean())
 
 
+def single_slot_y(intervals: Sequence[tuple[float, float]]) -> float | None:
+    """Centre y (m) of the only free interval of a column, ``None`` unless exactly one."""
+    if len(intervals) != 1:
+        return None
+    lo, hi = intervals[0]
+    return round(0.5 * (lo + hi), 9)
+
+
+_COUNT_WORDS = {1: "single", 2: "double", 3: "triple"}
+
+
+def passage_claim(grid: OccupancyGrid, flo_frees: Sequence[np.ndarray],
+                  passage_x: float = PASSAGE_X, slot_x: float = SLOT_XY[0]) -> str:
+    """What the FLOs make of the map's passage, as measured (e.g. Fig. 6's caption).
+
+    Counts the free intervals of the map on the column ``passage_x`` and of each FLO
+    on ``slot_x``: "the double passage becomes the single slot at (7, 5)" only when
+    every FLO has one free interval there, centred on the same y.
+    """
+    n_map = len(free_intervals(~grid.occupied, grid, passage_x))
+    word = _COUNT_WORDS.get(n_map, f"{n_map}-fold")
+    slots = [free_intervals(free, grid, slot_x) for free in flo_frees]
+    ys = {single_slot_y(iv) for iv in slots}
+    if len(ys) == 1 and None not in ys:
+        return f"the {word} passage becomes the single slot at ({slot_x:g}, {ys.pop():g})"
+    counts = ", ".join(str(len(iv)) for iv in slots)
+    return f"the {word} passage leaves {counts} free intervals on x = {slot_x:g}"
+
+
+def gains_text(formation: Any) -> str:
+    """The followers' PD gains as the report states them, e.g. ``kp = kd = 1``."""
+    kp = {r.kp for r in formation.robots if not r.is_leader}
+    kd = {r.kd for r in formation.robots if not r.is_leader}
+    if len(kp) != 1 or len(kd) != 1:
+        return "gains per robot"
+    p, d = kp.pop(), kd.pop()
+    return f"kp = kd = {p:g}" if p == d else f"kp = {p:g}, kd = {d:g}"
+
+
+def fraction_text(x: float, max_denominator: int = 1000) -> str:
+    """``x`` as a small fraction ``p/q`` when it is one to 1e-12 (``1/24``), else ``%g``."""
+    from fractions import Fraction
+
+    f = Fraction(x).limit_denominator(max_denominator)
+    if f.denominator > 1 and abs(float(f) - x) <= 1e-12 * max(1.0, abs(x)):
+        return f"{f.numerator}/{f.denominator}"
+    return f"{x:g}"
+
+
 @dataclass(frozen=True, eq=False)
 class MethodResult:
     """One certification method through the whole pipeline.
@@ -274,52 +329,53 @@ def reproduce(scenario: Any, *, methods: Sequence[str] = ("paper", "exact"),
               progress: bool = False) -> PaperReproduction:
     """Run Section IV for each certification method: certify, FLO, NF, closed loop.
 
+    Each method's maps are computed once by :func:`formopt.pipeline.prepare` (the
+    planning formation, as :func:`formopt.simulate.simulate` uses) and shared by its
+    runs. The optional numba kernel is compiled before anything is timed.
+
     Parameters
     ----------
     scenario : formopt.scenario.Scenario
         Usually ``load_scenario(write_inputs(dir)["scenario"])``; its ``certify_method``
         is replaced by each of ``methods`` in turn.
+    methods : sequence of str
+        Certification methods to compare.
     simulate_runs : bool
         Also simulate the closed loop (the slow part).
     stress : bool
         With ``simulate_runs``, also run each method under the worst-case disturbance
         (bang-bang at the bounds, pushing each follower outward): beyond the paper,
         which ran without disturbances.
+    progress : bool
+        Show the runs' progress bars.
     """
-    from formopt.certify import certify
-    from formopt.flo import leader_obstacles, regions_from_certificate
-    from formopt.navfn import navigation_function
+    from formopt.navfn import warm_up
+    from formopt.pipeline import prepare
+    from formopt.scenario import DisturbanceSettings
+    from formopt.simulate import simulate
 
     t_all = time.perf_counter()
+    # numba compiles its kernel on first use: without this the first method's "navfn"
+    # time would be the compiler's, not the navigation function's.
+    warm_up()
     results: dict[str, MethodResult] = {}
     for method in methods:
-        times: dict[str, float] = {}
-        t0 = time.perf_counter()
-        cert = certify(scenario.formation, method=method)
-        times["certify"] = time.perf_counter() - t0
-        regions = tuple(regions_from_certificate(cert))
-        t0 = time.perf_counter()
-        flo = leader_obstacles(scenario.grid, regions)
-        times["flo"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        nf = navigation_function(scenario.grid, scenario.goal, free=flo.free)
-        times["navfn"] = time.perf_counter() - t0
+        posed = dataclasses.replace(scenario, certify_method=method)
+        setup = prepare(posed)
+        times = dict(setup.compute_s)
         run = stress_run = None
         if simulate_runs:
-            from formopt.scenario import DisturbanceSettings
-            from formopt.simulate import simulate
-
             t0 = time.perf_counter()
-            posed = dataclasses.replace(scenario, certify_method=method)
-            run = simulate(posed, progress=progress)
+            run = simulate(posed, setup, progress=progress)
             times["simulate"] = time.perf_counter() - t0
             if stress:
                 t0 = time.perf_counter()
                 worst = dataclasses.replace(
                     posed, disturbance=DisturbanceSettings("worst", scenario.disturbance.seed))
-                stress_run = simulate(worst, progress=progress)
+                stress_run = simulate(worst, setup, progress=progress)
                 times["simulate_worst"] = time.perf_counter() - t0
-        results[method] = MethodResult(method, cert, regions, flo, nf, run, stress_run, times)
+        results[method] = MethodResult(method, setup.certificate, setup.regions,
+                                       setup.true_flo, setup.true_nf, run, stress_run, times)
     gain_unrounded, gain_paper = math.nan, math.nan
     if "paper" in results:
         gain_unrounded, gain_paper = _paper_gain(results["paper"].certificate)

@@ -15,7 +15,7 @@ from formopt.grid import OccupancyGrid, load_map
 from formopt.monitors import ObstacleDistance
 from formopt.scenario import scenario_from_mapping
 from formopt.sensing import true_obstacles
-from formopt.simulate import check_feasible, required_sensor_range, simulate
+from formopt.simulate import check_feasible, prepare, required_sensor_range, simulate
 
 DATA = Path(__file__).resolve().parent / "data"
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -241,7 +241,6 @@ def test_start_or_goal_on_a_flo_cell_boundary_is_rejected(name, monkeypatch):
     """A point on the left edge of a free cell whose left neighbour is in the FLO: its own
     cell is free, but the closed FLO cell contains it, so no plan can start or end there."""
     import formopt.planner
-    from formopt.simulate import prepare
 
     sc = pair_scenario("broadcast", "none")
     setup = prepare(sc)
@@ -283,11 +282,26 @@ def test_disconnected_goal_is_rejected():
         check_feasible(sc)
 
 
-def test_sensor_range_formula():
-    sc = pair_scenario(sensor={"range_m": 5.0})
-    # v²/(2a) + vT + extent + 2h with v = 0.5, a = 0.5, T = 0.1, h = 0.05
-    extent = 1.23
-    assert required_sensor_range(sc, extent) == pytest.approx(0.25 + 0.05 + extent + 0.1)
+def test_sensor_range_covers_every_applied_plan():
+    """The braking argument's range minus the formation's extent and 2 cells bounds how
+    far any applied plan (arc, then braking to rest) takes the leader from where it was
+    planned: a formula that underestimated the plans' reach would fail here."""
+    occ = np.zeros((60, 140), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    room = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    sc = pair_scenario("broadcast", "none", grid=room, start=[1.5, 3.0], goal=[12.5, 3.0],
+                       duration_s=20.0, planner={"speed_max": 1.0})
+    r = simulate(sc)
+    extent = prepare(sc).extent_m
+    reach = required_sensor_range(sc, extent) - extent - 2 * sc.grid.resolution_m
+    ld = r.leader_index
+    far = 0.0
+    for t, plan in zip(r.control_t, r.plan_positions, strict=True):
+        here = r.positions[int(round(t / sc.dt_s)), ld]
+        far = max(far, float(np.linalg.norm(plan - here, axis=1).max()))
+    assert far <= reach + 1e-9
+    # And the bound is not vacuous: at full speed a plan reaches it (to rounding).
+    assert far > 0.99 * reach
 
 
 def test_u_trap_discrete_reaches_the_goal_classic_does_not():
@@ -345,7 +359,7 @@ def test_braking_argument_range_never_slows_the_formation(monkeypatch):
     """With the required range, sensing changes nothing in open space: the run equals the
     fully known one step for step. With much less (check bypassed) the formation must
     slow down at the edge of its knowledge."""
-    import formopt.simulate as simmod
+    import formopt.pipeline as pipeline
     from formopt.scenario import SensorSettings
 
     occ = np.zeros((60, 140), dtype=bool)
@@ -354,11 +368,11 @@ def test_braking_argument_range_never_slows_the_formation(monkeypatch):
     sc = pair_scenario("broadcast", "worst", grid=room, start=[1.5, 3.0], goal=[12.5, 3.0],
                        duration_s=40.0, planner={"speed_max": 1.0})
     known = simulate(sc)
-    need = required_sensor_range(sc, simmod.prepare(sc).extent_m)
+    need = required_sensor_range(sc, pipeline.prepare(sc).extent_m)
     sensed = simulate(dataclasses.replace(sc, sensor=SensorSettings(need)))
     assert sensed.scans > 10 and sensed.known.mean() < 0.9
     np.testing.assert_array_equal(sensed.positions, known.positions)
-    monkeypatch.setattr(simmod, "required_sensor_range", lambda *args: 0.0)
+    monkeypatch.setattr(pipeline, "required_sensor_range", lambda *args: 0.0)
     short = simulate(dataclasses.replace(sc, sensor=SensorSettings(0.4 * need)))
     check_monitors_independently(short)
     assert short.reached_goal and short.time_to_goal_s > known.time_to_goal_s + 1.0

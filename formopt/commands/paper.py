@@ -74,7 +74,7 @@ def _note(ax: Any, text: str, xy: tuple[float, float], xytext: tuple[float, floa
 def write_figures(repro: Any, out: Path) -> dict[str, Path]:
     """Draw the paper's figures (both methods where they differ) into ``out``."""
     from formopt import plot
-    from formopt.paper import GOAL, SLOT_XY, START
+    from formopt.paper import GOAL, RIDGE_X, SLOT_XY, START, ridge_y, single_slot_y
 
     sc = repro.scenario
     grid = sc.grid
@@ -102,8 +102,12 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
     for ax, method in zip(axes[:, 0], METHODS, strict=True):
         plot.plot_flo(grid, m[method].flo.blocked, ax=ax, start=START, goal=GOAL,
                       title=f"FLO with the {LABEL[method]}")
-        width = sum(b - a for a, b in m[method].slot())
-        _note(ax, f"slot at (7, 5): {width:.1f} m", SLOT_XY, (7.6, 7.3))
+        slot = m[method].slot()
+        y = single_slot_y(slot)
+        if y is not None:
+            width = sum(b - a for a, b in slot)
+            _note(ax, f"slot at ({SLOT_XY[0]:g}, {y:g}): {width:.1f} m", (SLOT_XY[0], y),
+                  (7.6, 7.3))
     paths["flo"] = plot.save(fig, out / FIGURES["flo"])
 
     for method, key in (("paper", "trajectories"), ("exact", "trajectories_exact")):
@@ -121,8 +125,10 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
                                     r.positions[:, r.leader_index], goal=GOAL, levels=30,
                                     title=f"FLO, NF level curves and leader path "
                                           f"({LABEL[method]})")
-        if method == "paper":
-            _note(fig.axes[0], "NF ridge", (8.5, 4.9), (8.0, 7.4))
+        x_mid = 0.5 * (RIDGE_X[0] + RIDGE_X[1])
+        y = ridge_y(m[method].nf.values, grid, x_mid, (4.0, 6.0))
+        if method == "paper" and y is not None:
+            _note(fig.axes[0], "NF ridge", (x_mid, y), (8.0, 7.4))
         paths[key] = plot.save(fig, out / FIGURES[key])
 
     fig, axes = plot.new_figure(2, 1, figsize=(8.0, 7.0))
@@ -162,7 +168,16 @@ def leader_in_flo(method_result: Any) -> int:
 def render_report(repro: Any, out: Path, wall_s: float) -> str:
     """``report.md``: Section IV's numbers next to formopt's, with what produced them."""
     from formopt import __version__
-    from formopt.paper import RIDGE_X, SLOT_XY, free_intervals, ridge_y
+    from formopt.paper import (
+        PASSAGE_X,
+        RIDGE_X,
+        SLOT_XY,
+        fraction_text,
+        free_intervals,
+        gains_text,
+        passage_claim,
+        ridge_y,
+    )
 
     sc = repro.scenario
     grid = sc.grid
@@ -182,7 +197,8 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         f"Scenario: {grid.cols} × {grid.rows} cells of {grid.resolution_m:g} m, x ∈ "
         f"[{grid.extent[0]:g}, {grid.extent[1]:g}], y ∈ [{grid.extent[2]:g}, "
         f"{grid.extent[3]:g}] m; leader start {list(sc.start)}, goal {list(sc.goal)}; "
-        f"{sc.formation.mode} mode, kp = kd = 1, disturbance bound {K:.6f} m/s² (1/24); "
+        f"{sc.formation.mode} mode, {gains_text(sc.formation)}, disturbance bound "
+        f"{K:.6f} m/s² ({fraction_text(K)}); "
         f"planner {sc.planner.kind}, dt {sc.dt_s:g} s, disturbances in the run: "
         f"{sc.disturbance.model} (as in the paper).",
         "",
@@ -195,7 +211,7 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         "(`formopt certify inputs/paper_triangle.toml --method paper`) |",
         f"| disturbance bound ‖u_dist‖ | 1/24 | {_fmt(K, 6)} | `inputs/paper_triangle.toml` |",
         f"| UR radius ‖r_i − r_1 − d_1i‖ (paper's bound) | 3/8 = 0.375 | {_fmt(rp)} | "
-        "method `paper`: γ · 1/24 |",
+        f"method `paper`: γ · {fraction_text(K)} |",
         f"| UR radius, exact worst case | — | {_fmt(re_)} (a disturbance reaches "
         f"{_fmt(lb)}) | method `exact` (`formopt certify ... --method exact`) |",
         f"| exact / paper | — | {_fmt(re_ / rp, 3)} | |",
@@ -210,9 +226,10 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         "|---|---|---|---|",
         f"| blocked cells | {int(grid.occupied.sum())} | {int(m['paper'].flo.blocked.sum())} | "
         f"{int(m['exact'].flo.blocked.sum())} |",
-        f"| free y-intervals on x = 5.4 (the double passage) | "
-        f"{_intervals(free_intervals(~grid.occupied, grid, 5.4))} | "
-        f"{_intervals(m['paper'].slot(5.4))} | {_intervals(m['exact'].slot(5.4))} |",
+        f"| free y-intervals on x = {PASSAGE_X:g} (the double passage) | "
+        f"{_intervals(free_intervals(~grid.occupied, grid, PASSAGE_X))} | "
+        f"{_intervals(m['paper'].slot(PASSAGE_X))} | "
+        f"{_intervals(m['exact'].slot(PASSAGE_X))} |",
         f"| free y-intervals on x = {SLOT_XY[0]:g} (the slot) | "
         f"{_intervals(free_intervals(~grid.occupied, grid, SLOT_XY[0]))} | "
         f"{_intervals(m['paper'].slot())} | {_intervals(m['exact'].slot())} |",
@@ -259,7 +276,8 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         "",
         "The paper simulates without disturbances, so its robots sit at the centres of their "
         "regions. The same runs under `[disturbance] model = \"worst\"` (bang-bang at the "
-        "bound 1/24, aligned to push each follower outward) test the regions themselves:",
+        f"bound {fraction_text(K)}, aligned to push each follower outward) test the regions "
+        "themselves:",
         "",
         f"| | {LABEL['paper']} | {LABEL['exact']} |",
         "|---|---|---|",
@@ -283,8 +301,8 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         f"- `{FIGURES['obstacles']}` — the obstacle set O (paper Fig. 4).",
         f"- `{FIGURES['regions']}` — the perfect formation with its uncertainty regions "
         "(Fig. 2) and their discretisation on the map's cells (Fig. 5), paper bound and exact.",
-        f"- `{FIGURES['flo']}` — the FLO for both regions (Fig. 6): the double passage becomes "
-        "the single slot at (7, 5).",
+        f"- `{FIGURES['flo']}` — the FLO for both regions (Fig. 6): "
+        f"{passage_claim(grid, [m[k].flo.free for k in METHODS])}.",
         f"- `{FIGURES['trajectories']}`, `{FIGURES['trajectories_exact']}` — trajectories of "
         "the three robots with circles of the region sizes (Fig. 7).",
         f"- `{FIGURES['flo_nf_path']}`, `{FIGURES['flo_nf_path_exact']}` — FLO, NF level "

@@ -1,0 +1,145 @@
+"""The result of one closed-loop run: trajectories, plans, monitors and its summary.
+
+:class:`SimulationResult` holds what :func:`formopt.simulate.simulate` recorded;
+:meth:`SimulationResult.summary` is the ``summary.json`` object of DESIGN.md (what
+``formopt run --json`` prints).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from formopt.monitors import UR_TOLERANCE_M
+from formopt.scenario import Scenario
+
+__all__ = ["SimulationResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """Trajectories, plans and monitors of one closed-loop run.
+
+    Arrays over simulation steps have length ``steps`` (``t[0] = 0`` is the initial
+    state); arrays over control periods have length ``control_steps``.
+    """
+
+    t: np.ndarray
+    positions: np.ndarray            # controlled points (steps, n, 2)
+    velocities: np.ndarray           # (steps, n, 2)
+    body_positions: np.ndarray       # body centres (steps, n, 2); = positions w/o unicycle
+    headings: np.ndarray | None      # (steps, n) for unicycles
+    names: tuple[str, ...]
+    body_radius: np.ndarray          # true bodies (n,)
+    planning_body_radius: np.ndarray # bodies used by certify/FLO (n,): + offset for unicycles
+    radius: np.ndarray               # certified UR radii (n,)
+    offsets_from_leader: np.ndarray  # D_i (n, 2)
+    deviation: np.ndarray            # ‖y_i‖ (steps, n)
+    clearance: np.ndarray            # body centre to nearest true obstacle (steps, n)
+    accel: np.ndarray                # commanded accelerations of the points (steps, n, 2)
+    actuator_violation: np.ndarray   # (steps, n) bool
+    control_t: np.ndarray            # (control_steps,)
+    leader_accel: np.ndarray         # (control_steps, 2)
+    leader_values: np.ndarray        # planner's CLF V(x) at each control instant (control_steps,)
+    leader_plan_values: np.ndarray   # V at rest of the applied plan (control_steps,)
+    discrete_values: np.ndarray      # best discrete candidate's V (control_steps,)
+    continuous_values: np.ndarray    # the NLP's own checked solution's V, NaN if none
+    solve_s: np.ndarray              # (control_steps,)
+    fallbacks: np.ndarray            # (control_steps,) bool
+    candidates: np.ndarray           # (control_steps,)
+    admissible: np.ndarray           # (control_steps,)
+    plan_positions: tuple[np.ndarray, ...]
+    reached_goal: bool
+    time_to_goal_s: float | None
+    planner: str
+    wall_s: float
+    scenario: Scenario
+    certificate: Any
+    flo: Any                         # the robots' final (safe) FLO
+    nf: Any                          # the robots' final navigation function
+    known: np.ndarray | None         # final revealed-cell mask with a sensor
+    scans: int = 0
+    plan_steps: tuple[Any, ...] = ()  # the planner's PlanStep of every control period
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def leader_index(self) -> int:
+        """Index of the leader."""
+        return self.scenario.formation.leader_index
+
+    @property
+    def collision_mask(self) -> np.ndarray:
+        """(steps, n): a body overlaps a true obstacle (clearance < body radius)."""
+        return self.clearance < self.body_radius[None, :]
+
+    @property
+    def ur_violation_mask(self) -> np.ndarray:
+        """(steps, n): a robot is outside its certified region."""
+        return self.deviation > self.radius[None, :] + UR_TOLERANCE_M
+
+    def path_length_m(self, robot: int | None = None) -> float:
+        """Length of a robot's path (the leader's by default), m."""
+        i = self.leader_index if robot is None else robot
+        return float(np.linalg.norm(np.diff(self.positions[:, i], axis=0), axis=1).sum())
+
+    def summary(self) -> dict[str, Any]:
+        """The ``summary.json`` object of DESIGN.md (JSON-ready)."""
+        ms = self.solve_s * 1e3
+        dev_ratio = [float(self.deviation[:, i].max() / r) if r > 0 else None
+                     for i, r in enumerate(self.radius)]
+        clear = self.clearance - self.body_radius[None, :]
+        sim_s = float(self.t[-1])
+        robots = [
+            {
+                "name": name,
+                "certified_radius_m": float(self.radius[i]),
+                "max_deviation_m": float(self.deviation[:, i].max()),
+                "deviation_to_radius": dev_ratio[i],
+                "min_clearance_m": float(clear[:, i].min()),
+                "collisions": int(self.collision_mask[:, i].sum()),
+                "ur_violations": int(self.ur_violation_mask[:, i].sum()),
+                "actuator_violations": int(self.actuator_violation[:, i].sum()),
+            }
+            for i, name in enumerate(self.names)
+        ]
+        goal = np.asarray(self.scenario.goal)
+        ratios = [r for r in dev_ratio if r is not None]
+        return {
+            "reached_goal": bool(self.reached_goal),
+            "collisions": int(self.collision_mask.sum()),
+            "min_clearance_m": float(clear.min()),
+            "time_to_goal_s": self.time_to_goal_s,
+            "ur_violations": int(self.ur_violation_mask.sum()),
+            "planner": self.planner,
+            "solve_ms": {
+                "median": float(np.median(ms)) if ms.size else 0.0,
+                "p95": float(np.percentile(ms, 95)) if ms.size else 0.0,
+                "max": float(ms.max()) if ms.size else 0.0,
+            },
+            "fallbacks": int(self.fallbacks.sum()),
+            "path_length_m": self.path_length_m(),
+            "actuator_violations": int(self.actuator_violation.sum()),
+            "max_deviation_to_radius": max(ratios) if ratios else None,
+            "final_distance_to_goal_m": float(
+                np.linalg.norm(self.positions[-1, self.leader_index] - goal)),
+            "final_value": float(self.leader_plan_values[-1]) if self.leader_plan_values.size
+            else None,
+            "steps": int(self.t.size),
+            "control_steps": int(self.control_t.size),
+            "simulated_s": sim_s,
+            "wall_s": float(self.wall_s),
+            "realtime_factor": sim_s / self.wall_s if self.wall_s > 0 else None,
+            "mode": self.scenario.formation.mode,
+            "disturbance": self.scenario.disturbance.model,
+            "robot_model": "double_integrator" if self.scenario.robot is None else "unicycle",
+            "certify_method": self.scenario.certify_method,
+            "sensor": None if self.scenario.sensor is None else {
+                "range_m": self.scenario.sensor.range_m,
+                "scans": int(self.scans),
+                "known_fraction": float(self.known.mean()) if self.known is not None else 1.0,
+            },
+            "ur_tolerance_m": UR_TOLERANCE_M,
+            "robots": robots,
+        }
