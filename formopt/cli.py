@@ -47,10 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
     p = sub.add_parser("flo", help="formation-leader obstacle map of a map and a formation")
-    p.add_argument("map", metavar="MAP")
-    p.add_argument("--formation", required=True, metavar="FORMATION.toml")
+    p.add_argument("map", metavar="MAP|SCENARIO.toml",
+                   help="a map (needs --formation) or a scenario (the FLO its run uses)")
+    p.add_argument("--formation", metavar="FORMATION.toml", help="the formation (with a MAP)")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
-                   default="exact", help="certification method for the regions (default: exact)")
+                   default=None, help="certification method for the regions (default: exact, "
+                   "or the scenario's)")
     p.add_argument("--resolution", type=float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
@@ -58,12 +60,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
     p = sub.add_parser("navfn", help="navigation function to a goal")
-    p.add_argument("map", metavar="MAP")
-    p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"))
+    p.add_argument("map", metavar="MAP|SCENARIO.toml",
+                   help="a map (needs --goal) or a scenario (the NF its run uses)")
+    p.add_argument("--goal", nargs=2, type=float, default=None, metavar=("X", "Y"),
+                   help="the goal (with a MAP)")
     p.add_argument("--formation", metavar="F.toml",
                    help="plan for the formation's leader in its FLO (default: a point robot)")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
-                   default="exact", help="certification method with --formation")
+                   default=None, help="certification method with --formation (default: "
+                   "exact, or the scenario's)")
     p.add_argument("--metric", choices=("octile", "euclidean"), default="octile",
                    help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
     p.add_argument("--resolution", type=float, default=None,

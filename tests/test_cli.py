@@ -12,7 +12,7 @@ from formopt.cli import main
 
 @pytest.mark.parametrize(
     "argv",
-    [[], ["bogus"], ["certify"], ["navfn", "m.map"], ["navfn", "m.map", "--goal", "1", "x"],
+    [[], ["bogus"], ["certify"], ["navfn", "m.map", "--goal", "1", "x"],
      ["certify", "f.toml", "--method", "magic"], ["run", "s.toml", "--planner", "fast"]],
 )
 def test_usage_errors_are_one_line_exit_2(argv, capsys):

@@ -1,14 +1,7 @@
 """``formopt compare SCENARIO.toml``: discrete, continuous and classic side by side.
 
-The three planners run on the same scenario. Besides each run's summary, the report
-gives each run's terminal values ``V(x(T))`` (the value at rest of the applied plan, one
-per control step) and ``terminal_value_le_discrete_fraction``: in the continuous run,
-the fraction of control steps whose applied value is ``<=`` the best discrete
-candidate's from the same state (the continuous solver is warm-started there, so it
-should rarely be worse; a fallback applies the discrete best, which counts as equal).
-``solver_value_le_discrete_fraction`` is the same fraction for the NLP's own checked
-solution before any fallback (a failed or rejected solve counts as worse): the honest
-measure of the continuous optimiser against the sampled window.
+The three planners run on the same scenario, from one certificate, FLO and NF; the
+runs and the metrics are in :mod:`formopt.compare`, this module only prints and writes.
 
 With ``--out DIR``: ``DIR/<planner>/`` holds each run's ``trajectory.npz``,
 ``summary.json`` and figures; ``DIR/compare.json`` (= ``--json``), ``DIR/compare.png``
@@ -22,43 +15,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from formopt.commands._io import output_dir, print_json, record_outputs
+from formopt.compare import PLANNERS, VALUE_TOLERANCE, compare, run_planners
 
 __all__ = ["run", "compare", "PLANNERS", "VALUE_TOLERANCE"]
-
-PLANNERS = ("discrete", "continuous", "classic")
-# Values are path lengths (m) times kp/2; the continuous solution is re-evaluated by the
-# same exact code as the discrete one, so ties agree to rounding (~1e-12).
-VALUE_TOLERANCE = 1e-9
-_KEYS = ("reached_goal", "time_to_goal_s", "path_length_m", "min_clearance_m", "solve_ms",
-         "fallbacks", "collisions", "ur_violations")
-
-
-def compare(results: dict[str, Any]) -> dict[str, Any]:
-    """The comparison object (``--json``) from runs keyed by planner kind."""
-    out: dict[str, Any] = {
-        "planners": {k: {key: r.summary()[key] for key in _KEYS} for k, r in results.items()},
-        "terminal_values": {k: [float(v) for v in r.leader_plan_values]
-                            for k, r in results.items() if k != "classic"},
-    }
-    cont = results.get("continuous")
-    if cont is not None and cont.leader_plan_values.size:
-        le = cont.leader_plan_values <= cont.discrete_values + VALUE_TOLERANCE
-        out["terminal_value_le_discrete_fraction"] = float(le.mean())
-        out["terminal_value_gain_median"] = float(
-            np.median(cont.discrete_values - cont.leader_plan_values))
-        # The solver's own solution, before any fallback: how often the NLP alone is at
-        # least as good as the sampled window (a failed or unchecked solve counts as not).
-        own = np.nan_to_num(cont.continuous_values, nan=np.inf)
-        out["solver_value_le_discrete_fraction"] = float(
-            (own <= cont.discrete_values + VALUE_TOLERANCE).mean())
-    else:
-        out["terminal_value_le_discrete_fraction"] = None
-        out["solver_value_le_discrete_fraction"] = None
-    return out
-
 
 def describe(report: dict[str, Any]) -> str:
     """A side-by-side table."""
@@ -87,11 +47,6 @@ def describe(report: dict[str, Any]) -> str:
 
 
 def _figures(out: Path, results: dict[str, Any]) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from formopt import plot
 
     any_run = next(iter(results.values()))
@@ -108,23 +63,22 @@ def _figures(out: Path, results: dict[str, Any]) -> list[Path]:
     written = []
     for name, fig in figs.items():
         written.append(plot.save(fig, out / name))
-        plt.close(fig)
     return written
 
 
 def run(args: argparse.Namespace) -> int:
     """Run every planner on the scenario, report side by side, write outputs."""
     from formopt.commands import run as run_cmd
+    from formopt.pipeline import check_feasible
     from formopt.scenario import load_scenario
-    from formopt.simulate import check_feasible, simulate
 
     scenario = load_scenario(args.scenario)
-    check_feasible(scenario)
+    setup = check_feasible(scenario)
     if args.out:
         out = output_dir(args.out, ("compare.json", "compare.png", "values.png"), args.force)
         for kind in PLANNERS:
             output_dir(out / kind, run_cmd.FILES, args.force)
-    results = {kind: simulate(scenario, planner_kind=kind, progress=True) for kind in PLANNERS}
+    results = run_planners(scenario, PLANNERS, setup, progress=True)
     report = {"scenario": str(args.scenario), **compare(results)}
     if args.out:
         written = []

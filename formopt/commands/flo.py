@@ -1,13 +1,17 @@
-"""``formopt flo MAP --formation F.toml``: the formation-leader obstacle map of a map."""
+"""``formopt flo MAP --formation F.toml`` or ``formopt flo SCENARIO.toml``: a FLO.
+
+With a scenario, the FLO is the one ``formopt run`` plans on (true map, the scenario's
+certification method, unicycle bodies grown), computed by the same code.
+"""
 
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 from formopt.commands._io import output_path, print_json
+from formopt.commands._maps import load_inputs
 
 __all__ = ["run"]
 
@@ -18,19 +22,14 @@ def run(args: argparse.Namespace) -> int:
     ``compute_s`` times :func:`formopt.flo.leader_obstacles` alone: no file reading,
     no certification, no imports.
     """
-    from formopt.certify import certify
-    from formopt.flo import leader_obstacles, regions_from_certificate
-    from formopt.formation import load_formation
-    from formopt.grid import load_map
+    from formopt.pipeline import leader_maps
 
     out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
-    grid = load_map(args.map, args.resolution)
-    formation = load_formation(args.formation)
-    regions = regions_from_certificate(certify(formation, method=args.method))
-
-    t0 = time.perf_counter()
-    flo = leader_obstacles(grid, regions)
-    compute_s = time.perf_counter() - t0
+    inputs = load_inputs(args, "flo")
+    grid = inputs.grid
+    maps = leader_maps(grid, inputs.formation, inputs.method, None, inputs.robot)
+    flo = maps.flo
+    compute_s = maps.compute_s["flo"]
 
     if out is not None:
         if out.suffix.lower() == ".npz":
@@ -42,16 +41,9 @@ def run(args: argparse.Namespace) -> int:
                 origin=np.asarray(grid.origin_xy, dtype=float),
             )
         else:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-
             from formopt.plot import plot_flo, save
 
-            fig = plot_flo(grid, flo.blocked)
-            save(fig, out)
-            plt.close(fig)
+            save(plot_flo(grid, flo.blocked), out)
 
     flo_cells = int(flo.blocked.sum())
     if args.json:

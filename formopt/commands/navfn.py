@@ -1,4 +1,8 @@
-"""``formopt navfn MAP --goal X Y``: the navigation function of a map to a goal."""
+"""``formopt navfn MAP --goal X Y`` or ``formopt navfn SCENARIO.toml``: a navigation function.
+
+With ``--formation`` (or a scenario) the NF is over the FLO's free cells; with a
+scenario it is the NF ``formopt run`` plans on, computed by the same code.
+"""
 
 from __future__ import annotations
 
@@ -8,33 +12,29 @@ import time
 import numpy as np
 
 from formopt.commands._io import output_path, print_json
+from formopt.commands._maps import load_inputs
 from formopt.exceptions import InfeasibleError
 
 __all__ = ["run"]
 
 
 def run(args: argparse.Namespace) -> int:
-    """Compute the NF (over the FLO's free cells with ``--formation``), report, write it.
+    """Compute the NF (over the FLO's free cells with a formation), report, write it.
 
     ``compute_s`` times :func:`formopt.navfn.navigation_function` alone: no file
     reading, no certification or FLO, no imports or JIT compilation.
     """
-    from formopt.grid import load_map
     from formopt.navfn import navigation_function, warm_up
 
     out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
-    grid = load_map(args.map, args.resolution)
-    goal = np.asarray(args.goal, dtype=float)
-    free = None
-    flo_blocked = None
-    if args.formation:
-        from formopt.certify import certify
-        from formopt.flo import leader_obstacles, regions_from_certificate
-        from formopt.formation import load_formation
+    inputs = load_inputs(args, "navfn")
+    grid, goal = inputs.grid, inputs.goal
+    maps = flo_blocked = None
+    if inputs.formation is not None:
+        from formopt.pipeline import leader_maps
 
-        formation = load_formation(args.formation)
-        flo = leader_obstacles(grid, regions_from_certificate(certify(formation, args.method)))
-        free, flo_blocked = flo.free, flo.blocked
+        maps = leader_maps(grid, inputs.formation, inputs.method, None, inputs.robot)
+        flo_blocked = maps.flo.blocked
         if grid.contains(goal):
             r, c = grid.cell_of(goal)
             if not grid.occupied[r, c] and flo_blocked[r, c]:
@@ -49,9 +49,13 @@ def run(args: argparse.Namespace) -> int:
         warm_up()  # loads (or compiles, once) the optional numba kernel: not computation
     from scipy import ndimage  # noqa: F401 -- likewise
 
-    t0 = time.perf_counter()
-    nf = navigation_function(grid, goal, free=free, metric=args.metric)
-    compute_s = time.perf_counter() - t0
+    if maps is not None:
+        maps = maps.with_nf(grid, goal, metric=args.metric)
+        nf, compute_s = maps.nf, maps.compute_s["navfn"]
+    else:
+        t0 = time.perf_counter()
+        nf = navigation_function(grid, goal, metric=args.metric)
+        compute_s = time.perf_counter() - t0
 
     if out is not None:
         if out.suffix.lower() == ".npz":
@@ -62,7 +66,10 @@ def run(args: argparse.Namespace) -> int:
                 origin=np.asarray(grid.origin_xy, dtype=float),
             )
         else:
-            _write_png(out, grid, nf, flo_blocked)
+            from formopt.plot import plot_navfn, save
+
+            save(plot_navfn(grid, nf.values, flo_blocked=flo_blocked, goal=nf.goal_xy,
+                            title=f"navigation function ({nf.metric}) level curves, m"), out)
 
     reachable = int(np.isfinite(nf.values).sum())
     if args.json:
@@ -79,18 +86,3 @@ def run(args: argparse.Namespace) -> int:
             + (f"; wrote {out}" if out is not None else "")
         )
     return 0
-
-
-def _write_png(out, grid, nf, flo_blocked) -> None:
-    """Paper Fig. 8 style: the map (and FLO), NF level curves, the goal."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from formopt.plot import plot_navfn, save
-
-    fig = plot_navfn(grid, nf.values, flo_blocked=flo_blocked, goal=nf.goal_xy,
-                     title=f"navigation function ({nf.metric}) level curves, m")
-    save(fig, out)
-    plt.close(fig)

@@ -52,11 +52,6 @@ def save_trajectory(path: Path, result: Any) -> None:
 
 def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") -> list[Path]:
     """The run's figures as PNG (and GIF) in ``out``; returns the written paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from formopt import plot
 
     sc = result.scenario
@@ -80,7 +75,6 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     }
     for name, fig in figs.items():
         written.append(plot.save(fig, out / f"{prefix}{name}"))
-        plt.close(fig)
     if animate:
         written.append(plot.animate_run(grid, flo, result.positions, result.names,
                                         result.radius, result.planning_body_radius,
@@ -122,15 +116,17 @@ def describe(summary: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Load, check feasibility, simulate, report; write outputs with ``--out``."""
+    from formopt.pipeline import check_feasible
     from formopt.scenario import load_scenario
-    from formopt.simulate import check_feasible, simulate
+    from formopt.simulate import simulate
 
     scenario = load_scenario(args.scenario)
-    # Fail on an infeasible scenario before creating any output directory.
-    check_feasible(scenario)
+    # Fail on an infeasible scenario before creating any output directory; the run
+    # starts from the same setup (maps computed once).
+    setup = check_feasible(scenario)
     names = FILES + (("run.gif",) if args.animate else ())
     out = output_dir(args.out, names, args.force) if args.out else None
-    result = simulate(scenario, planner_kind=args.planner, progress=True)
+    result = simulate(scenario, setup, planner_kind=args.planner, progress=True)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
     written = write_outputs(out, result, summary, animate=args.animate) if out else []
