@@ -22,6 +22,8 @@ from formopt.exceptions import MapError
 
 __all__ = [
     "OccupancyGrid",
+    "cell_coords",
+    "cell_index",
     "load_map",
     "load_ros_yaml",
     "load_image",
@@ -119,12 +121,11 @@ class OccupancyGrid:
 
         Points outside the map get indices outside ``[0, rows) × [0, cols)``.
         """
-        xy = np.asarray(xy, dtype=float)
-        x0, y0 = self.origin_xy
-        h = self.resolution_m
-        col = np.floor((xy[..., 0] - x0) / h).astype(np.int64)
-        row = np.floor((xy[..., 1] - y0) / h).astype(np.int64)
-        return row, col
+        return cell_index(xy, self.origin_xy, self.resolution_m)
+
+    def cell_coords(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(row, col)`` as real numbers, ``(xy − origin)/h``: :meth:`cell_of` before the floor."""
+        return cell_coords(xy, self.origin_xy, self.resolution_m)
 
     def cell_center(self, row: np.ndarray | int, col: np.ndarray | int) -> np.ndarray:
         """World coordinates of cell centres, (..., 2)."""
@@ -152,6 +153,26 @@ class OccupancyGrid:
             self.origin_xy,
             self.unknown if unknown is None else unknown,
         )
+
+
+def cell_coords(xy: np.ndarray, origin_xy: tuple[float, float], resolution_m: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Real cell coordinates ``((y − y0)/h, (x − x0)/h)`` of points ``xy`` (..., 2).
+
+    The one world → cell conversion: every module that locates points on a grid (the
+    grid itself, the navigation function, the sensor) goes through it or
+    :func:`cell_index`, so they all agree on which cell a point is in.
+    """
+    xy = np.asarray(xy, dtype=float)
+    x0, y0 = origin_xy
+    return (xy[..., 1] - y0) / resolution_m, (xy[..., 0] - x0) / resolution_m
+
+
+def cell_index(xy: np.ndarray, origin_xy: tuple[float, float], resolution_m: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``(row, col)`` int64 indices ``floor((xy − origin)/h)`` of points ``xy`` (..., 2)."""
+    v, u = cell_coords(xy, origin_xy, resolution_m)
+    return np.floor(v).astype(np.int64), np.floor(u).astype(np.int64)
 
 
 # --- loaders -----------------------------------------------------------------------

@@ -27,7 +27,7 @@ import numpy as np
 
 from formopt._octile import _changed_cells, _octile_state, _octile_update, _to_metres
 from formopt.exceptions import InfeasibleError, MapError
-from formopt.grid import OccupancyGrid
+from formopt.grid import OccupancyGrid, cell_index
 
 __all__ = ["NavigationFunction", "navigation_function", "octile_distance", "warm_up", "METRICS"]
 
@@ -151,20 +151,16 @@ class NavigationFunction:
 
     @property
     def goal_rc(self) -> tuple[int, int]:
-        """Cell ``(row, col)`` of the goal (the same floor rule as ``OccupancyGrid.cell_of``)."""
-        h = self.resolution_m
-        return (int(math.floor((self.goal_xy[1] - self.origin_xy[1]) / h)),
-                int(math.floor((self.goal_xy[0] - self.origin_xy[0]) / h)))
+        """Cell ``(row, col)`` of the goal (:func:`formopt.grid.cell_index`)."""
+        r, c = cell_index(np.asarray(self.goal_xy), self.origin_xy, self.resolution_m)
+        return int(r), int(c)
 
     def reachable(self, xy: np.ndarray) -> np.ndarray:
         """Whether points ``xy`` (..., 2) lie in a cell connected to the goal."""
-        xy = np.asarray(xy, dtype=float)
-        h = self.resolution_m
-        col = np.floor((xy[..., 0] - self.origin_xy[0]) / h)
-        row = np.floor((xy[..., 1] - self.origin_xy[1]) / h)
+        row, col = cell_index(xy, self.origin_xy, self.resolution_m)
         inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
-        row = np.where(inside, row, 0).astype(np.int64)
-        col = np.where(inside, col, 0).astype(np.int64)
+        row = np.where(inside, row, 0)
+        col = np.where(inside, col, 0)
         out = np.zeros(inside.shape, dtype=bool)
         out[inside] = np.isfinite(self.values[row[inside], col[inside]])
         return out
@@ -316,22 +312,33 @@ class NavigationFunction:
 
     # --- incremental update -------------------------------------------------------
     def update(
-        self, free_new: np.ndarray, changed_rows: np.ndarray, changed_cols: np.ndarray
+        self,
+        free_new: np.ndarray,
+        changed_rows: np.ndarray,
+        changed_cols: np.ndarray,
+        *,
+        verify: bool = False,
     ) -> NavigationFunction:
-        """The NF over ``free_new``, after the cells ``(changed_rows, changed_cols)`` changed.
+        """The NF over ``free_new``, which differs from :attr:`free` only at the listed cells.
 
-        Octile: only the cells whose shortest path used a now-blocked cell, and those a
-        freed cell can shorten, are recomputed; the result equals a recompute exactly.
-        The cells where ``free_new`` differs from ``free`` are found by comparison too,
-        so a change missing from the list is still handled. Euclidean: recomputed (fast
-        marching is global).
+        The contract of :meth:`formopt.flo.LeaderObstacleMap.update`: the list is
+        validated (inside the grid, as many rows as columns) and then used, listed cells
+        whose state did not change cost nothing, and the result equals a recompute
+        provided every changed cell is listed. ``verify=True`` checks that over the whole
+        grid and raises :class:`MapError` if not. Octile: only the cells whose shortest
+        path used a now-blocked cell, and those a freed cell can shorten, are recomputed.
+        Euclidean: recomputed (fast marching is global).
         """
         free_new = np.asarray(free_new, dtype=bool)
         if free_new.shape != self.shape:
             raise MapError(f"navfn update: expected free of shape {self.shape}, got "
                            f"{free_new.shape}")
-        cr = np.atleast_1d(np.asarray(changed_rows, dtype=np.int64))
-        cc = np.atleast_1d(np.asarray(changed_cols, dtype=np.int64))
+        try:
+            cr = np.atleast_1d(np.asarray(changed_rows, dtype=np.int64)).ravel()
+            cc = np.atleast_1d(np.asarray(changed_cols, dtype=np.int64)).ravel()
+        except (TypeError, ValueError):
+            raise MapError(f"navfn update: expected integer cell indices, got "
+                           f"{changed_rows!r}, {changed_cols!r}") from None
         if cr.shape != cc.shape:
             raise MapError(f"navfn update: expected as many rows as cols, got {cr.size} and "
                            f"{cc.size}")
@@ -339,7 +346,18 @@ class NavigationFunction:
         if not ok.all():
             raise MapError("navfn update: expected changed cells inside the grid, got "
                            f"{int((~ok).sum())} outside")
-        cr, cc = _changed_cells(self.free, free_new)
+        if verify:
+            listed = np.zeros(self.shape, dtype=bool)
+            listed[cr, cc] = True
+            dr, dc = _changed_cells(self.free, free_new)
+            missed = int(np.count_nonzero(~listed[dr, dc]))
+            if missed:
+                raise MapError(f"navfn update: expected every changed cell to be listed, "
+                               f"got {missed} changed cells not in the list")
+        moved = self.free[cr, cc] != free_new[cr, cc]
+        # Unique cells: a sensor may list a cell twice; the repair wants each once.
+        flat = np.unique(cr[moved] * self.shape[1] + cc[moved])
+        cr, cc = np.divmod(flat, self.shape[1])
         if cr.size == 0:
             return self
         if not free_new[self.goal_rc]:

@@ -70,10 +70,10 @@ class RangeSensor:
         occupied cells seen. ``truth`` is the true obstacle mask; rays stop outside the map.
         """
         rows, cols = grid.shape
-        x0, y0 = grid.origin_xy
-        h = grid.resolution_m
-        col = np.floor((origin_xy[0] - x0) / h + self._dx).astype(np.int64)  # type: ignore
-        row = np.floor((origin_xy[1] - y0) / h + self._dy).astype(np.int64)  # type: ignore
+        # The origin in cell units, plus the samples' precomputed offsets (cells).
+        v, u = grid.cell_coords(np.asarray(origin_xy, dtype=float))
+        col = np.floor(u + self._dx).astype(np.int64)  # type: ignore[attr-defined]
+        row = np.floor(v + self._dy).astype(np.int64)  # type: ignore[attr-defined]
         inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
         flat = row * cols + col
         sentinel = rows * cols  # one extra "obstacle" cell stands for the outside

@@ -121,10 +121,9 @@ def test_matches_independent_dijkstra(seed, kernel):
     rng = np.random.default_rng(seed)
     rows, cols = rng.integers(1, 18, 2)
     free = rng.random((rows, cols)) > rng.random() * 0.5
-    cells = np.argwhere(free)
-    if cells.size == 0:
-        return
-    goal = tuple(cells[rng.integers(len(cells))])
+    # The goal's cell is free by construction, so no seed is skipped.
+    goal = (int(rng.integers(rows)), int(rng.integers(cols)))
+    free[goal] = True
     ref = _reference_octile(free, goal)
     got = octile_distance(free, goal)
     np.testing.assert_array_equal(np.isinf(got), np.isinf(ref))
@@ -440,11 +439,11 @@ def test_casadi_bspline_from_interpolant_data(room_nf):
 def test_update_equals_recompute_random(seed, kernel):
     rng = np.random.default_rng(100 + seed)
     rows, cols = rng.integers(2, 16, 2)
-    grid = OccupancyGrid(rng.random((rows, cols)) < 0.25, 1.0)
-    cells = np.argwhere(~grid.occupied)
-    if cells.size == 0:
-        return
-    goal_rc = tuple(cells[rng.integers(len(cells))])
+    occ = rng.random((rows, cols)) < 0.25
+    # The goal's cell is free by construction, so every seed tests an update.
+    goal_rc = (int(rng.integers(rows)), int(rng.integers(cols)))
+    occ[goal_rc] = False
+    grid = OccupancyGrid(occ, 1.0)
     nf = navigation_function(grid, grid.cell_center(*goal_rc))
     for _ in range(6):
         cr, cc = rng.integers(0, rows, 3), rng.integers(0, cols, 3)
@@ -467,18 +466,49 @@ def test_update_on_a_real_map_equals_recompute(kernel):
     np.testing.assert_array_equal(up.values, full.values)
 
 
-def test_update_handles_unlisted_changes_and_rejects_bad_cells(room_nf):
+def test_update_uses_the_listed_cells_and_verify_catches_unlisted(room_nf):
+    """One contract with LeaderObstacleMap.update: validate the list, then use it."""
     free = room_nf.free.copy()
     free[5, 5] = ~free[5, 5]
     free[40, 33] = ~free[40, 33]
-    up = room_nf.update(free, [6], [6])  # a wrong list: the real changes are found
     full = navigation_function(room_nf._grid(), room_nf.goal_xy, free=free)
+    # The right list, with duplicates and an unchanged cell: equal to a recompute.
+    up = room_nf.update(free, [5, 6, 40, 5], [5, 6, 33, 5], verify=True)
     np.testing.assert_array_equal(up.values, full.values)
+    # A wrong list is refused under verify, and is not silently repaired without it.
+    with pytest.raises(MapError, match="2 changed cells not in the list"):
+        room_nf.update(free, [6], [6], verify=True)
+    assert room_nf.update(free, [6], [6]) is room_nf
     assert room_nf.update(room_nf.free, [], []) is room_nf
     with pytest.raises(MapError):
         room_nf.update(free, [70], [3])
     with pytest.raises(MapError):
         room_nf.update(free[:-1], [1], [1])
+    with pytest.raises(MapError):
+        room_nf.update(free, [1, 2], [1])
+    with pytest.raises(MapError):
+        room_nf.update(free, ["a"], [1])
+
+
+def test_flo_and_nf_updates_follow_one_contract(room_nf):
+    """The same calls on both maps: the same acceptance, refusals and laziness."""
+    from formopt.flo import Disc, leader_obstacles
+
+    grid = room_nf._grid()
+    flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.3)])
+    occ = grid.occupied.copy()
+    occ[40, 33] = ~occ[40, 33]
+    new = grid.with_cells(occupied=occ)
+    free = room_nf.free.copy()
+    free[40, 33] = ~free[40, 33]
+    for upd, target in ((flo.update, new), (room_nf.update, free)):
+        upd(target, [40], [33], verify=True)                       # listed: accepted
+        with pytest.raises(MapError, match="not in the list"):
+            upd(target, [1], [1], verify=True)                     # unlisted: caught
+        with pytest.raises(MapError):
+            upd(target, [10_000], [0])                             # outside: refused
+    assert flo.update(grid, [40], [33]).blocked is flo.blocked     # nothing changed
+    assert room_nf.update(room_nf.free, [40], [33]) is room_nf
 
 
 # --- bad input -------------------------------------------------------------------------

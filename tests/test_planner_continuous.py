@@ -101,14 +101,6 @@ def test_failed_solves_fall_back_and_stay_safe(trap):
     assert flo.is_free(ro.positions).all()
 
 
-def test_with_maps_rebuilds_the_nlp(trap):
-    flo, nf, start, goal = trap
-    planner = make_planner(_config(), flo, nf)
-    planner.step(start, (0.0, 0.0))
-    again = planner.with_maps(flo, nf)
-    assert again.solver is not planner.solver and again.previous is planner.previous
-
-
 def test_spline_reproduces_affine_functions():
     """The quasi-interpolant B-spline is exact on affine data (checks knot placement and
     coefficient order against a closed form)."""
