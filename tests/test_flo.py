@@ -431,8 +431,8 @@ def test_outputs_are_frozen():
 @pytest.mark.parametrize("gather", [True, False], ids=["gathered", "strided-runs"])
 @pytest.mark.parametrize("seed", range(4))
 def test_packed_path_equals_bytewise_on_multiword_maps(seed, gather, monkeypatch):
-    import formopt.flo as flo_module
-    from formopt.flo import _blocked_bits
+    import formopt._dilate as flo_module
+    from formopt._dilate import _blocked_bits
 
     # Both ways of OR-ing the lookups: one gather per level (small planes) and one
     # strided view per run (large planes).
@@ -616,7 +616,7 @@ def test_offsets_larger_than_the_map_block_everything():
 @pytest.mark.parametrize("seed", range(6))
 def test_update_window_equals_bytewise_on_random_boxes(seed):
     """The update's window code on boxes anywhere (edges, corners, 1-cell, whole map)."""
-    from formopt.flo import _blocked_window
+    from formopt._dilate import _blocked_window
 
     rng = np.random.default_rng(700 + seed)
     rows, cols = int(rng.integers(40, 160)), int(rng.integers(40, 160))
