@@ -115,6 +115,7 @@ class Region(Protocol):
     """
 
     def cell_spans(self, resolution_m: float) -> CellSpans:  # pragma: no cover - protocol
+        """The region's cell kernel on cells of side ``resolution_m`` (class doc)."""
         ...
 
 
