@@ -34,16 +34,17 @@ def main() -> None:
     ratios = []
     for k in range(args.repeat):
         t0 = time.perf_counter()
-        prepare(scenario)
+        setup = prepare(scenario)
         setup_s = time.perf_counter() - t0
-        r = simulate(scenario, planner_kind=args.planner)
+        # The run starts from the setup (as `formopt run` does): its wall time is the loop.
+        r = simulate(scenario, setup, planner_kind=args.planner)
         s = r.summary()
         planner_s = float(r.solve_s.sum())
-        loop_s = r.wall_s - setup_s - planner_s
-        ratio = s["simulated_s"] / r.wall_s
+        loop_s = r.wall_s - planner_s
+        ratio = s["simulated_s"] / (setup_s + r.wall_s)
         ratios.append(ratio)
         print(
-            f"run {k}: simulated {s['simulated_s']:.2f} s in {r.wall_s:.3f} s wall -> "
+            f"run {k}: simulated {s['simulated_s']:.2f} s in {setup_s + r.wall_s:.3f} s wall -> "
             f"{ratio:.1f}x real time (setup {setup_s:.3f} s, planner {planner_s:.3f} s over "
             f"{s['control_steps']} steps, loop {loop_s:.3f} s over {s['steps']} steps = "
             f"{1e6 * loop_s / s['steps']:.1f} us/step); reached_goal={s['reached_goal']}, "
