@@ -17,6 +17,7 @@ against the true obstacles (exact disc-vs-square clearance), and actuator limits
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Any
@@ -104,6 +105,64 @@ class _Scanner:
         return self.known.sense(self.sensor, bodies)
 
 
+class _Trace:
+    """Per simulation step: points, velocities, bodies, headings, accelerations, limits."""
+
+    def __init__(self, law: FormationLaw, plant: Any, accel_bound: np.ndarray) -> None:
+        self.law, self.plant, self.bound = law, plant, accel_bound
+        self.pos: list[np.ndarray] = []
+        self.vel: list[np.ndarray] = []
+        self.body: list[np.ndarray] = []
+        self.head: list[np.ndarray] = []
+        self.acc: list[np.ndarray] = []
+        self.act: list[np.ndarray] = []
+
+    def record(self, P: np.ndarray, V: np.ndarray, a: np.ndarray, w: np.ndarray) -> None:
+        """Record the state at the start of a step, with its commanded accelerations."""
+        self.pos.append(P.copy())
+        self.vel.append(V.copy())
+        u = self.law.accel(P, V, a, w)
+        self.acc.append(u)
+        self.act.append(np.linalg.norm(u, axis=1) > self.bound * (1 + ACCEL_TOLERANCE) + 1e-12)
+        self.body.append(self.plant.bodies().copy())
+        h = self.plant.headings()
+        if h is not None:
+            self.head.append(h.copy())
+
+    def flag_last(self, leader: int, leader_over: bool, saturated: np.ndarray) -> None:
+        """Add the leader's command limit and the step's actuator saturation to the last."""
+        self.act[-1][leader] |= leader_over
+        self.act[-1] = self.act[-1] | saturated
+
+    def arrays(self) -> dict[str, Any]:
+        """The per-step arrays of :class:`SimulationResult`."""
+        return dict(
+            positions=np.array(self.pos),
+            velocities=np.array(self.vel),
+            body_positions=np.array(self.body),
+            headings=np.array(self.head) if self.head else None,
+            accel=np.array(self.acc),
+            actuator_violation=np.array(self.act),
+        )
+
+
+def _goal_test(scenario: Scenario) -> Any:
+    """``at_goal(p, v)``: the leader at rest (speed <= tolerance) at the goal."""
+    goal = np.asarray(scenario.goal)
+    tol = scenario.goal_tolerance_m
+    goal_cell = tuple(int(v) for v in scenario.grid.cell_of(goal))
+
+    def at_goal(p: np.ndarray, v: np.ndarray) -> bool:
+        # The NF is flat over the goal's cell (its minimum on the grid), so the CDWA may
+        # come to rest anywhere in that cell: it counts as the goal, as does the ball.
+        if float(np.linalg.norm(p - goal)) > tol and (
+                tuple(int(c) for c in scenario.grid.cell_of(p)) != goal_cell):
+            return False
+        return bool(np.linalg.norm(v) <= tol)
+
+    return at_goal
+
+
 def _control_arrays(steps: list[Any]) -> dict[str, Any]:
     """The per-control-period arrays of :class:`SimulationResult`, from the PlanSteps."""
     return dict(
@@ -144,8 +203,6 @@ def simulate(scenario: Scenario, setup: Setup | None = None, *,
     ValueError
         ``setup`` was prepared for another scenario.
     """
-    import dataclasses
-
     from formopt.planner import make_planner
 
     kind = scenario.planner.kind if planner_kind is None else planner_kind
@@ -167,7 +224,6 @@ def simulate(scenario: Scenario, setup: Setup | None = None, *,
     n_control = int(math.ceil(scenario.duration_s / scenario.planner.control_period_s - 1e-9))
     a_max = f.leader_accel_max
     dist = Disturbance(scenario.disturbance.model, law, D, scenario.disturbance.seed, hold=m)
-    bound = np.asarray(cert.accel_bound, dtype=float)
     P0 = np.asarray(scenario.start)[None, :] + D
     plant = make_plant(law, scenario.robot, dt, P0)
 
@@ -184,40 +240,12 @@ def simulate(scenario: Scenario, setup: Setup | None = None, *,
     planner = make_planner(dataclasses.replace(setup.planner_config, kind=kind),
                            maps.flo, maps.nf)
 
-    # Per simulation step: points, velocities, bodies, headings, accelerations, limits.
-    pos: list[np.ndarray] = []
-    vel: list[np.ndarray] = []
-    body: list[np.ndarray] = []
-    head: list[np.ndarray] = []
-    acc: list[np.ndarray] = []
-    act: list[np.ndarray] = []
-
-    def record(P: np.ndarray, V: np.ndarray, a: np.ndarray, w: np.ndarray) -> None:
-        pos.append(P.copy())
-        vel.append(V.copy())
-        u = law.accel(P, V, a, w)
-        acc.append(u)
-        act.append(np.linalg.norm(u, axis=1) > bound * (1 + ACCEL_TOLERANCE) + 1e-12)
-        body.append(plant.bodies().copy())
-        h = plant.headings()
-        if h is not None:
-            head.append(h.copy())
-
+    trace = _Trace(law, plant, np.asarray(cert.accel_bound, dtype=float))
     # Per control period: the planner's steps and its CLF at the state it planned from.
     steps: list[Any] = []
     ctl_t: list[float] = []
     vnow: list[float] = []
-    goal = np.asarray(scenario.goal)
-    tol = scenario.goal_tolerance_m
-    goal_cell = tuple(int(v) for v in scenario.grid.cell_of(goal))
-
-    def at_goal(p: np.ndarray) -> bool:
-        # The NF is flat over the goal's cell (its minimum on the grid), so the CDWA may
-        # come to rest anywhere in that cell: it counts as the goal, as does the ball.
-        if float(np.linalg.norm(p - goal)) <= tol:
-            return True
-        return tuple(int(v) for v in scenario.grid.cell_of(p)) == goal_cell
-
+    at_goal = _goal_test(scenario)
     reached, t_goal = False, None
     bar = None
     if progress:
@@ -242,32 +270,28 @@ def simulate(scenario: Scenario, setup: Setup | None = None, *,
         vnow.append(float(planner.problem.clf(P[ld], V[ld])))
         for _ in range(m):
             w = dist(k, P, V)
-            record(P, V, a, w)
-            act[-1][ld] |= a_over
-            act[-1] = act[-1] | plant.step(a, w)
+            trace.record(P, V, a, w)
+            trace.flag_last(ld, a_over, plant.step(a, w))
             P, V = plant.points()
             k += 1
-            if at_goal(P[ld]) and np.linalg.norm(V[ld]) <= tol:
+            if at_goal(P[ld], V[ld]):
                 reached, t_goal = True, round(k * dt, 9)
                 break
         if bar is not None:
             bar.update(1)
         if reached:
             break
-    record(P, V, a, w)
+    trace.record(P, V, a, w)
     if bar is not None:
         bar.close()
 
-    positions = np.array(pos)
-    bodies = np.array(body)
+    steps_arrays = trace.arrays()
+    positions, bodies = steps_arrays["positions"], steps_arrays["body_positions"]
     truth = true_obstacles(scenario.grid)
     clearance = ObstacleDistance(scenario.grid, truth).clearance(bodies)
     return SimulationResult(
-        t=np.arange(len(pos)) * dt,
-        positions=positions,
-        velocities=np.array(vel),
-        body_positions=bodies,
-        headings=np.array(head) if head else None,
+        t=np.arange(positions.shape[0]) * dt,
+        **steps_arrays,
         names=f.names,
         body_radius=f.body_radii(),
         planning_body_radius=np.asarray(cert.body_radius, dtype=float),
@@ -275,8 +299,6 @@ def simulate(scenario: Scenario, setup: Setup | None = None, *,
         offsets_from_leader=D,
         deviation=deviations(positions, ld, D),
         clearance=clearance,
-        accel=np.array(acc),
-        actuator_violation=np.array(act),
         control_t=np.array(ctl_t),
         leader_values=np.array(vnow, dtype=float),
         **_control_arrays(steps),
