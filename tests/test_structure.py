@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+import re
 from pathlib import Path
 
 import pytest
@@ -184,3 +185,49 @@ def test_undocumented_finder_lists_a_bare_function(tmp_path, monkeypatch):
 @pytest.mark.parametrize("module_name", _public_modules())
 def test_every_public_name_has_a_docstring(module_name):
     assert undocumented(module_name) == []
+
+
+_SECTION = re.compile(r"^Parameters\n-+\n(.*?)(?:\n\n[A-Z][a-z ]+\n-+\n|\Z)", re.S | re.M)
+
+
+def stale_parameters(fn: object) -> set[str]:
+    """Names a numpydoc ``Parameters`` section lists that the signature does not have."""
+    doc = inspect.getdoc(fn) or ""
+    found = _SECTION.search(doc)
+    if not found:
+        return set()
+    listed = set()
+    for line in found.group(1).splitlines():
+        if line and not line.startswith(" "):
+            listed |= {p.strip().lstrip("*") for p in line.split(":")[0].split(",")}
+    return listed - set(inspect.signature(fn).parameters) - {"self", "cls"}
+
+
+def test_stale_parameter_finder():
+    def f(a, b):
+        """Sum.
+
+        Parameters
+        ----------
+        a, c : int
+            Numbers.
+        """
+
+    assert stale_parameters(f) == {"c"}
+
+
+@pytest.mark.parametrize("module_name", _public_modules())
+def test_documented_parameters_exist(module_name):
+    module = importlib.import_module(module_name)
+    stale = {}
+    for name, obj in vars(module).items():
+        if name.startswith("_") or getattr(obj, "__module__", None) != module_name:
+            continue
+        fns = [(name, obj)] if inspect.isfunction(obj) else []
+        if inspect.isclass(obj):
+            fns = [(f"{name}.{a}", m) for a, m in vars(obj).items()
+                   if not a.startswith("_") and inspect.isfunction(m)]
+        for qual, fn in fns:
+            if extra := stale_parameters(fn):
+                stale[qual] = extra
+    assert not stale, f"documented parameters missing from the signature: {stale}"
