@@ -128,3 +128,16 @@ def test_flo_navfn_argument_errors_are_one_line_exit_2(argv, capsys):
     assert main([sub.get(a, a) for a in argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "error" in err[0]
+
+
+def test_paper_reproduce_computes_each_methods_maps_once(counts, tmp_path):
+    """Two methods, each with a plain and a worst-case run: two of each map, not six."""
+    from formopt.paper import reproduce, write_inputs
+
+    sc = load_scenario(write_inputs(tmp_path)["scenario"])
+    sc = dataclasses.replace(sc, duration_s=1.0)
+    repro = reproduce(sc, methods=("paper", "exact"))
+    assert {m: r.run is not None and r.stress_run is not None
+            for m, r in repro.methods.items()} == {"paper": True, "exact": True}
+    assert counts == {"certify": 2, "leader_obstacles": 2, "navigation_function": 2,
+                      "check_reachable": 2, "check_consistency": 2}
