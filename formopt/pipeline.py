@@ -219,16 +219,18 @@ class Setup:
 
     def check_matches(self, scenario: Scenario) -> None:
         """Raise ``ValueError`` if ``scenario`` needs other maps than this setup's."""
-        if _key(scenario) != self.key:
+        key = _key(scenario)
+        if not self.key or key[0] is not self.key[0] or key[1:] != self.key[1:]:
             raise ValueError("simulate: the setup was prepared for another map, formation, "
                              "method, start, goal, robot model, sensor or planner settings")
 
 
 def _key(scenario: Scenario) -> tuple[Any, ...]:
-    # The grid by identity (its arrays have no cheap equality); the rest by value.
-    # Disturbance model, duration and dt do not change the maps or the checks' inputs
-    # beyond the leader-disturbance check, which simulate() runs itself.
-    return (id(scenario.grid), scenario.formation, scenario.certify_method,
+    # The grid by identity (its arrays have no cheap equality; holding it keeps the
+    # identity from being reused); the rest by value. Disturbance model, duration and dt
+    # change neither the maps nor the checks, except the leader-disturbance check,
+    # which simulate() runs itself.
+    return (scenario.grid, scenario.formation, scenario.certify_method,
             tuple(scenario.start), tuple(scenario.goal), scenario.robot, scenario.sensor,
             scenario.planner)
 
