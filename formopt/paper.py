@@ -40,6 +40,7 @@ __all__ = [
     "GOAL",
     "SLOT_XY",
     "RIDGE_X",
+    "RIDGE_Y_RANGE",
     "FORMATION_TOML",
     "SCENARIO_TOML",
     "MAP_YAML",
@@ -77,6 +78,7 @@ GOAL = (13.05, 5.05)
 SLOT_XY = (7.0, 5.0)
 PASSAGE_X = 5.4          # the wall's centre line, where the double passage is
 RIDGE_X = (8.0, 9.0)
+RIDGE_Y_RANGE = (4.0, 6.0)  # where the report looks for the NF's ridge on its column
 
 FORMATION_TOML = """\
 # The triangle of Ögren & Leonard, Example 2.10: kp = kd = 1, disturbance 1/24 m/s^2.
@@ -302,6 +304,11 @@ class MethodResult:
     def slot(self, x: float = SLOT_XY[0]) -> tuple[tuple[float, float], ...]:
         """Free y-intervals of the FLO on the column ``x`` (default: the slot's, x = 7)."""
         return free_intervals(self.flo.free, self.flo.grid, x)
+
+    def ridge(self) -> tuple[float, float | None]:
+        """``(x, y)`` of the NF's ridge on the column midway through :data:`RIDGE_X`."""
+        x = 0.5 * (RIDGE_X[0] + RIDGE_X[1])
+        return x, ridge_y(self.nf.values, self.flo.grid, x, RIDGE_Y_RANGE)
 
 
 @dataclass(frozen=True, eq=False)

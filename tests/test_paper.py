@@ -228,3 +228,44 @@ def test_paper_scenario_geometry_with_real_modules() -> None:
     for x in (8.0, 8.5, 9.0):
         y = paper.ridge_y(repro.methods["paper"].nf.values, grid, x, (4.0, 6.0))
         assert y is not None and abs(y - 5.0) <= 0.3, (x, y)
+
+
+# --- the report's claims, measured (issue 8) -------------------------------------------
+def test_fraction_and_gain_texts_follow_the_inputs() -> None:
+    import math
+
+    from formopt.formation import formation_from_mapping
+
+    assert paper.fraction_text(1 / 24) == "1/24"
+    assert paper.fraction_text(0.0416666666666667) == "1/24"  # as the TOML writes it
+    assert paper.fraction_text(0.3) == "3/10"
+    assert paper.fraction_text(math.pi) == f"{math.pi:g}"
+    base = {"mode": "broadcast", "leader_accel_max": 0.5, "robots": [
+        {"name": "a", "body_radius": 0.1},
+        {"name": "b", "parent": "a", "offset": [-1.0, 0.0], "kp": 1.0, "kd": 1.0,
+         "body_radius": 0.1}]}
+    assert paper.gains_text(formation_from_mapping(base)) == "kp = kd = 1"
+    base["robots"][1].update(kp=2.0, kd=3.0)
+    assert paper.gains_text(formation_from_mapping(base)) == "kp = 2, kd = 3"
+    base["robots"].append({"name": "c", "parent": "a", "offset": [-1.0, 1.0], "kp": 1.0,
+                           "kd": 1.0, "body_radius": 0.1})
+    assert paper.gains_text(formation_from_mapping(base)) == "gains per robot"
+
+
+def test_passage_claim_is_measured_not_assumed() -> None:
+    grid = paper.paper_grid()
+    h = grid.resolution_m
+    col = int((paper.SLOT_XY[0] - grid.origin_xy[0]) / h)
+    one = np.ones(grid.shape, dtype=bool)
+    one[:, col] = False
+    one[38:42, col] = True  # a single free run, y in [4.8, 5.2]: centre (7, 5)
+    assert (paper.passage_claim(grid, [one, one])
+            == "the double passage becomes the single slot at (7, 5)")
+    two = one.copy()
+    two[10:12, col] = True  # a second free run on the slot's column
+    assert (paper.passage_claim(grid, [one, two])
+            == "the double passage leaves 1, 2 free intervals on x = 7")
+    moved = np.ones(grid.shape, dtype=bool)
+    moved[:, col] = False
+    moved[48:52, col] = True
+    assert paper.passage_claim(grid, [one, moved]).endswith("1, 1 free intervals on x = 7")

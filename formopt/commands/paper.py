@@ -74,7 +74,7 @@ def _note(ax: Any, text: str, xy: tuple[float, float], xytext: tuple[float, floa
 def write_figures(repro: Any, out: Path) -> dict[str, Path]:
     """Draw the paper's figures (both methods where they differ) into ``out``."""
     from formopt import plot
-    from formopt.paper import GOAL, RIDGE_X, SLOT_XY, START, ridge_y, single_slot_y
+    from formopt.paper import GOAL, SLOT_XY, START, single_slot_y
 
     sc = repro.scenario
     grid = sc.grid
@@ -125,8 +125,7 @@ def write_figures(repro: Any, out: Path) -> dict[str, Path]:
                                     r.positions[:, r.leader_index], goal=GOAL, levels=30,
                                     title=f"FLO, NF level curves and leader path "
                                           f"({LABEL[method]})")
-        x_mid = 0.5 * (RIDGE_X[0] + RIDGE_X[1])
-        y = ridge_y(m[method].nf.values, grid, x_mid, (4.0, 6.0))
+        x_mid, y = m[method].ridge()
         if method == "paper" and y is not None:
             _note(fig.axes[0], "NF ridge", (x_mid, y), (8.0, 7.4))
         paths[key] = plot.save(fig, out / FIGURES[key])
@@ -171,12 +170,12 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
     from formopt.paper import (
         PASSAGE_X,
         RIDGE_X,
+        RIDGE_Y_RANGE,
         SLOT_XY,
         fraction_text,
         free_intervals,
         gains_text,
         passage_claim,
-        ridge_y,
     )
 
     sc = repro.scenario
@@ -233,9 +232,9 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         f"| free y-intervals on x = {SLOT_XY[0]:g} (the slot) | "
         f"{_intervals(free_intervals(~grid.occupied, grid, SLOT_XY[0]))} | "
         f"{_intervals(m['paper'].slot())} | {_intervals(m['exact'].slot())} |",
-        f"| NF ridge on x = {x_mid:g} (y of the NF's local maximum in [4, 6]) | — | "
-        f"{_fmt(ridge_y(m['paper'].nf.values, grid, x_mid, (4.0, 6.0)), 2)} | "
-        f"{_fmt(ridge_y(m['exact'].nf.values, grid, x_mid, (4.0, 6.0)), 2)} |",
+        f"| NF ridge on x = {x_mid:g} (y of the NF's local maximum in "
+        f"[{RIDGE_Y_RANGE[0]:g}, {RIDGE_Y_RANGE[1]:g}]) | — | "
+        f"{_fmt(m['paper'].ridge()[1], 2)} | {_fmt(m['exact'].ridge()[1], 2)} |",
         f"| NF at the start, m | — | {_fmt(float(m['paper'].nf.value(np.asarray(sc.start))), 2)}"
         f" | {_fmt(float(m['exact'].nf.value(np.asarray(sc.start))), 2)} |",
         "",
