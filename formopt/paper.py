@@ -305,6 +305,11 @@ class MethodResult:
         """Free y-intervals of the FLO on the column ``x`` (default: the slot's, x = 7)."""
         return free_intervals(self.flo.free, self.flo.grid, x)
 
+    def leader_in_flo(self) -> int:
+        """Simulation steps of :attr:`run` at which the leader is in a blocked FLO cell."""
+        r = self.run
+        return int((~self.flo.is_free(r.positions[:, r.leader_index])).sum())
+
     def ridge(self) -> tuple[float, float | None]:
         """``(x, y)`` of the NF's ridge on the column midway through :data:`RIDGE_X`."""
         x = 0.5 * (RIDGE_X[0] + RIDGE_X[1])

@@ -158,12 +158,6 @@ def _intervals(ivs: tuple[tuple[float, float], ...]) -> str:
     return ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in ivs)
 
 
-def leader_in_flo(method_result: Any) -> int:
-    """Simulation steps at which the leader's position lies in a blocked FLO cell."""
-    r = method_result.run
-    return int((~method_result.flo.is_free(r.positions[:, r.leader_index])).sum())
-
-
 def render_report(repro: Any, out: Path, wall_s: float) -> str:
     """``report.md``: Section IV's numbers next to formopt's, with what produced them."""
     from formopt import __version__
@@ -256,7 +250,7 @@ def render_report(repro: Any, out: Path, wall_s: float) -> str:
         ("UR violations (steps × robots)", lambda s, k: str(s["ur_violations"])),
         ("min clearance (body to obstacle), m", lambda s, k: _fmt(s["min_clearance_m"], 3)),
         ("max deviation / certified radius", lambda s, k: _fmt(s["max_deviation_to_radius"], 3)),
-        ("leader samples inside the FLO", lambda s, k: str(leader_in_flo(m[k]))),
+        ("leader samples inside the FLO", lambda s, k: str(m[k].leader_in_flo())),
         ("control periods without an admissible candidate",
          lambda s, k: str(int((~np.isfinite(m[k].run.leader_plan_values)).sum()))),
         ("planner solve time median / p95, ms",
