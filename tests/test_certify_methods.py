@@ -132,3 +132,40 @@ def test_ellipsoid_unstable_raises():
     A = np.array([[0.0, 1.0], [1.0, -1.0]])
     with pytest.raises(CertificationError):
         invariant_ellipsoid(A, np.array([0.0, 1.0]), np.array([1.0, 0.0]))
+
+
+def test_certify_package_has_no_import_cycle():
+    # every import statement, also those inside functions, between formopt.certify modules
+    import ast
+    from pathlib import Path
+
+    import formopt.certify as pkg
+
+    root = Path(pkg.__file__).parent
+    graph: dict[str, set[str]] = {}
+    for path in root.glob("*.py"):
+        name = "formopt.certify" if path.stem == "__init__" else f"formopt.certify.{path.stem}"
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                deps.add(node.module)
+            elif isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+        graph[name] = {d for d in deps if d.startswith("formopt.certify")} - {name}
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for dep in graph.get(node, ()):
+            assert state.get(dep) != 1, f"import cycle: {' -> '.join(stack + [node, dep])}"
+            if dep not in state:
+                visit(dep, stack + [node])
+        state[node] = 2
+
+    for node in graph:
+        if node not in state:
+            visit(node, [])
+    # the package lists every method once; the methods do not import the package
+    assert set(pkg.METHODS) == {"paper", "lemma", "ellipsoid", "exact"}
+    assert not any("formopt.certify" in deps for n, deps in graph.items()
+                   if n != "formopt.certify")

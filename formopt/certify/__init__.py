@@ -2,7 +2,8 @@
 
 ``certify(formation, method)`` returns a :class:`Certificate`: per robot a disc radius
 around its perfect-formation position (paper Def. 2.9), a bound on its commanded
-acceleration, the assumptions and the data needed to re-check it. Methods:
+acceleration, the assumptions and the data needed to re-check it. Methods
+(:data:`METHODS`, the one list of them):
 
 ``paper``
     Example 2.10's Lyapunov argument, generalised to any ``kp, kd > 0``.
@@ -13,19 +14,35 @@ acceleration, the assumptions and the data needed to re-check it. Methods:
 ``exact``
     ``Σ_j K_j ‖g_ij‖₁``: the true worst case, proven within 0.1 %, with a witness.
 
-See ``docs/theory/certification.md``.
+Each method module owns its ``certify_*`` function and its ``check_*`` re-check; this
+package is the only place that lists them. See ``docs/theory/certification.md``.
 """
 
 from __future__ import annotations
 
-from formopt.certify.certificate import ACCEL_DEFINITION, METHODS, Certificate
+from collections.abc import Callable
+from types import MappingProxyType
+from typing import NamedTuple
+
+from formopt.certify.certificate import (
+    ACCEL_ASSUMPTION,
+    ACCEL_DEFINITION,
+    Certificate,
+    install_checks,
+)
 from formopt.certify.dynamics import channel_bounds, error_dynamics, error_model
+from formopt.certify.ellipsoid import certify_ellipsoid, check_ellipsoid
+from formopt.certify.exact import certify_exact, check_exact
+from formopt.certify.lemma import certify_lemma, check_lemma
+from formopt.certify.paper import certify_paper, check_paper
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
 __all__ = [
     "METHODS",
+    "Method",
     "ACCEL_DEFINITION",
+    "ACCEL_ASSUMPTION",
     "Certificate",
     "certify",
     "error_dynamics",
@@ -34,13 +51,31 @@ __all__ = [
 ]
 
 
+class Method(NamedTuple):
+    """A certification method: how it certifies and how it re-checks its certificate."""
+
+    certify: Callable[[Formation], Certificate]
+    check: Callable[[Certificate], None]
+
+
+#: The certification methods, loosest first: the one source of truth for their names.
+METHODS: MappingProxyType[str, Method] = MappingProxyType({
+    "paper": Method(certify_paper, check_paper),
+    "lemma": Method(certify_lemma, check_lemma),
+    "ellipsoid": Method(certify_ellipsoid, check_ellipsoid),
+    "exact": Method(certify_exact, check_exact),
+})
+install_checks({name: m.check for name, m in METHODS.items()})
+
+
 def certify(formation: Formation, method: str = "exact") -> Certificate:
     """Certified uncertainty regions of ``formation`` by ``method``.
 
     Parameters
     ----------
     formation : Formation
-    method : {"exact", "ellipsoid", "lemma", "paper"}
+    method : {"paper", "lemma", "ellipsoid", "exact"}
+        A key of :data:`METHODS`.
 
     Raises
     ------
@@ -49,22 +84,8 @@ def certify(formation: Formation, method: str = "exact") -> Certificate:
     """
     if not isinstance(formation, Formation):
         raise CertificationError(f"certify: expected a Formation, got {type(formation).__name__}")
-    if method == "exact":
-        from formopt.certify.exact import certify_exact
-
-        return certify_exact(formation)
-    if method == "ellipsoid":
-        from formopt.certify.ellipsoid import certify_ellipsoid
-
-        return certify_ellipsoid(formation)
-    if method == "lemma":
-        from formopt.certify.lemma import certify_lemma
-
-        return certify_lemma(formation)
-    if method == "paper":
-        from formopt.certify.paper import certify_paper
-
-        return certify_paper(formation)
-    raise CertificationError(
-        f"certify: method must be one of {', '.join(METHODS)}, got {method!r}"
-    )
+    if method not in METHODS:
+        raise CertificationError(
+            f"certify: method must be one of {', '.join(METHODS)}, got {method!r}"
+        )
+    return METHODS[method].certify(formation)

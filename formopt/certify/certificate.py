@@ -1,23 +1,44 @@
-"""The :class:`Certificate`: certified uncertainty regions and what is needed to re-check them."""
+"""The :class:`Certificate` and its one builder, :func:`build_certificate`.
+
+This module imports no method module: each method (``formopt.certify.paper`` ...) builds
+its certificate here and owns its re-check; :mod:`formopt.certify` lists the methods in
+one table and installs their re-checks with :func:`install_checks`.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from formopt.exceptions import CertificationError
+from formopt.formation import Formation
 
-__all__ = ["METHODS", "ACCEL_DEFINITION", "Certificate"]
-
-METHODS = ("paper", "lemma", "ellipsoid", "exact")
+__all__ = ["ACCEL_DEFINITION", "ACCEL_ASSUMPTION", "START_AT_REST", "Certificate",
+           "build_certificate", "install_checks"]
 
 ACCEL_DEFINITION = (
     "accel_bound[i] bounds the norm of robot i's total commanded acceleration u_i, "
     "disturbance w_i included; in broadcast mode it includes the feed-forward a_1 "
     "(<= leader_accel_max); the leader's is leader_accel_max + K_leader in both modes"
 )
+ACCEL_ASSUMPTION = (
+    "the leader's planned acceleration satisfies ||a_1|| <= leader_accel_max and each "
+    "disturbance satisfies ||w_i(t)|| <= K_i for all t (any measurable signal)"
+)
+START_AT_REST = "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0)"
+
+# method name -> its re-check; installed once by formopt.certify from its METHODS table
+_CHECKS: dict[str, Callable[[Certificate], None]] = {}
+
+
+def install_checks(checks: Mapping[str, Callable[[Certificate], None]]) -> None:
+    """Register each method's re-check (called once by :mod:`formopt.certify`)."""
+    _CHECKS.clear()
+    _CHECKS.update(checks)
 
 
 def _finite_tuple(values: Any, what: str, n: int, allow_none: bool = False) -> tuple:
@@ -78,9 +99,9 @@ class Certificate:
     data: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
+        if self.method not in _CHECKS:
             raise CertificationError(
-                f"certificate: method must be one of {', '.join(METHODS)}, got {self.method!r}"
+                f"certificate: method must be one of {', '.join(_CHECKS)}, got {self.method!r}"
             )
         if self.mode not in ("follow", "broadcast"):
             raise CertificationError(
@@ -131,7 +152,7 @@ class Certificate:
         """Re-check the certificate's internal evidence; raise CertificationError if it fails.
 
         Common checks: the leader's radius is 0 and every witness deviation is at most
-        the radius. Method-specific checks are in :mod:`formopt.certify.checks`.
+        the radius; then the method's own re-check (installed by :mod:`formopt.certify`).
         """
         for i in range(self.n):
             lb = self.lower_bound[i]
@@ -140,6 +161,49 @@ class Certificate:
                     f"certificate: robot {self.names[i]!r} witness {lb!r} exceeds radius "
                     f"{self.radius[i]!r}"
                 )
-        from formopt.certify.checks import check_data
+        if not any(r == 0.0 for r in self.radius):
+            raise CertificationError(
+                f"certificate ({self.method}): no robot has radius 0 (the leader's)")
+        _CHECKS[self.method](self)
 
-        check_data(self)
+
+def build_certificate(formation: Formation, method: str, radius, v_bound, *,
+                      assumptions: tuple[str, str], data: Mapping[str, Any],
+                      lower_bound=None) -> Certificate:
+    """The one way the methods assemble a :class:`Certificate`.
+
+    Parameters
+    ----------
+    formation : Formation
+    method : str
+    radius : array-like (n,)
+        Certified radius per robot, m.
+    v_bound : array-like (n,)
+        Per follower, a bound on its commanded acceleration without the broadcast
+        feed-forward (``‖v_i‖``); the leader's entry is ignored. The builder adds the
+        feed-forward and sets the leader's bound (:data:`ACCEL_DEFINITION`).
+    assumptions : (str, str)
+        The initial condition the method needs and how its radius is formed; the
+        disturbance model (:data:`ACCEL_ASSUMPTION`) is inserted between them.
+    data : mapping
+        The method's re-check data (JSON-ready).
+    lower_bound : array-like (n,), optional
+        Witness deviations; ``None`` for a method without a witness.
+    """
+    n = formation.n
+    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
+    accel = np.asarray(v_bound, dtype=float) + a_ff
+    lead = formation.leader_index
+    accel[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
+    return Certificate(
+        method=method,
+        mode=formation.mode,
+        names=formation.names,
+        radius=tuple(float(x) for x in radius),
+        lower_bound=(None,) * n if lower_bound is None else tuple(float(x) for x in lower_bound),
+        accel_bound=tuple(accel.tolist()),
+        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
+        body_radius=tuple(formation.body_radii().tolist()),
+        assumptions=(assumptions[0], ACCEL_ASSUMPTION, assumptions[1]),
+        data=data,
+    )

@@ -24,13 +24,12 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import minimize_scalar
 
-from formopt.certify.certificate import Certificate
+from formopt.certify.certificate import Certificate, build_certificate
 from formopt.certify.dynamics import error_model
-from formopt.certify.exact import ACCEL_ASSUMPTION
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
-__all__ = ["certify_ellipsoid", "invariant_ellipsoid", "matrix_inequality"]
+__all__ = ["certify_ellipsoid", "check_ellipsoid", "invariant_ellipsoid", "matrix_inequality"]
 
 _MARGIN = 1e-6  # relative inflation of Q so that M(P, α) ≺ 0 strictly
 
@@ -92,10 +91,8 @@ def certify_ellipsoid(formation: Formation) -> Certificate:
     n, K = formation.n, model.bounds
     pos = {i: q for q, i in enumerate(model.followers)}
     radius = np.zeros(n)
-    accel = np.zeros(n)
+    v_bounds = np.zeros(n)
     lead = formation.leader_index
-    accel[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
-    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
     entries = []
     for i in model.followers:
         path = formation.path_to_leader(i)
@@ -123,22 +120,35 @@ def certify_ellipsoid(formation: Formation) -> Certificate:
                     "A": A.tolist(), "b": b.tolist(), "c": c.tolist(),
                     "alpha": alpha, "P": P.tolist(), "bound_per_unit": bound,
                 })
-        accel[i] = v_bound + a_ff
-    return Certificate(
-        method="ellipsoid",
-        mode=formation.mode,
-        names=formation.names,
-        radius=tuple(radius.tolist()),
-        lower_bound=(None,) * n,
-        accel_bound=tuple(accel.tolist()),
-        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
-        body_radius=tuple(formation.body_radii().tolist()),
-        assumptions=(
-            "the formation starts inside every invariant ellipsoid, e.g. in perfect "
-            "formation at rest (x = 0)",
-            ACCEL_ASSUMPTION,
-            "radius_i = sum_j K_j sqrt(c^T P_ij^-1 c) over channels j (superposition); "
-            "each (P, alpha) satisfies M(P, alpha) < 0 for a unit input bound",
-        ),
-        data={"ellipsoids": entries},
-    )
+        v_bounds[i] = v_bound
+    how = ("radius_i = sum_j K_j sqrt(c^T P_ij^-1 c) over channels j (superposition); "
+           "each (P, alpha) satisfies M(P, alpha) < 0 for a unit input bound")
+    start = ("the formation starts inside every invariant ellipsoid, e.g. in perfect "
+             "formation at rest (x = 0)")
+    return build_certificate(formation, "ellipsoid", radius, v_bounds,
+                             assumptions=(start, how), data={"ellipsoids": entries})
+
+
+def check_ellipsoid(cert: Certificate) -> None:
+    """Re-check an ``ellipsoid`` certificate's data; raise CertificationError if it fails."""
+    totals: dict[str, float] = {}
+    for e in cert.data.get("ellipsoids", []):
+        A, b, c, P = (np.asarray(e[k], dtype=float) for k in ("A", "b", "c", "P"))
+        alpha = float(e["alpha"])
+        where = (f"certificate (ellipsoid): robot {e['robot']!r} output {e['output']} "
+                 f"channel {e['channel']!r}")
+        if alpha <= 0 or np.linalg.eigvalsh(P)[0] <= 0:
+            raise CertificationError(f"{where}: P is not positive definite or alpha <= 0")
+        if np.linalg.eigvalsh(matrix_inequality(A, b, P, alpha))[-1] >= 0:
+            raise CertificationError(f"{where}: M(P, alpha) is not negative definite")
+        if e["bound_per_unit"] ** 2 < float(c @ np.linalg.solve(P, c)) * (1 - 1e-12):
+            raise CertificationError(f"{where}: bound below sqrt(c^T P^-1 c)")
+        if e["output"] == "y":
+            totals[e["robot"]] = totals.get(e["robot"], 0.0) + e["channel_bound"] * e[
+                "bound_per_unit"]
+    for name, total in totals.items():
+        i = cert.names.index(name)
+        if not np.isclose(total, cert.radius[i], rtol=1e-12, atol=0):
+            raise CertificationError(
+                f"certificate (ellipsoid): robot {name!r}: radius {cert.radius[i]} != sum "
+                "of ellipsoid bounds")

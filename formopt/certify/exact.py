@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from formopt.certify.certificate import Certificate
+from formopt.certify.certificate import START_AT_REST, Certificate, build_certificate
 from formopt.certify.dynamics import (
     EdgeForest,
     ErrorModel,
@@ -40,12 +40,8 @@ from formopt.certify.dynamics import (
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
-__all__ = ["certify_exact", "cascade_lyapunov", "l1_norms", "ACCEL_ASSUMPTION"]
+__all__ = ["certify_exact", "check_exact", "cascade_lyapunov", "l1_norms"]
 
-ACCEL_ASSUMPTION = (
-    "the leader's planned acceleration satisfies ||a_1|| <= leader_accel_max and each "
-    "disturbance satisfies ||w_i(t)|| <= K_i for all t (any measurable signal)"
-)
 _TAIL_RTOL = 5e-5  # tail budget, a twentieth of the default 0.1 % accuracy
 _STEP = 0.1        # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
 _DENSE_ABOVE = 0.1    # density above which one-step maps are stored dense (many columns)
@@ -428,12 +424,9 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
     model = error_model(formation)
     n, f = formation.n, model.followers
     K = model.bounds
-    leader = formation.leader_index
-    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
     radius = np.zeros(n)
     lower = np.zeros(n)
-    accel = np.zeros(n)
-    accel[leader] = formation.leader_accel_max + formation.robots[leader].disturbance
+    v_bound = np.zeros(n)
     data: dict = {"channel_bounds": dict(zip(formation.names, K.tolist(), strict=True))}
     if f:
         step = _STEP
@@ -451,7 +444,7 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
         radius[list(f)] = up_y
         lower[list(f)] = lo_y
         fi = list(f)
-        accel[fi] = res["upper"][m:] @ K + K[fi] + a_ff
+        v_bound[fi] = res["upper"][m:] @ K + K[fi]
         l1 = {}
         names = formation.names
         lo_l, up_l = res["lower"][:m].tolist(), res["upper"][:m].tolist()
@@ -463,22 +456,31 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
             shared_responses=bool(res["shared"]), responses=int(res["responses"]),
             l1_bounds=l1, witness=_witness(formation, res),
         )
-    offsets = formation.offsets_from_leader()
-    return Certificate(
-        method="exact",
-        mode=formation.mode,
-        names=formation.names,
-        radius=tuple(radius.tolist()),
-        lower_bound=tuple(lower.tolist()),
-        accel_bound=tuple(accel.tolist()),
-        offset_from_leader=tuple(map(tuple, offsets.tolist())),
-        body_radius=tuple(formation.body_radii().tolist()),
-        assumptions=(
-            "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0)",
-            ACCEL_ASSUMPTION,
-            "radius = sum_j K_j * (proven upper bound on ||g_ij||_1): sampled exactly "
-            "(matrix exponential), interval quadrature error and the tail past the "
-            "horizon bounded explicitly; floating-point rounding is not bounded",
-        ),
-        data=data,
-    )
+    how = ("radius = sum_j K_j * (proven upper bound on ||g_ij||_1): sampled exactly "
+           "(matrix exponential), interval quadrature error and the tail past the "
+           "horizon bounded explicitly; floating-point rounding is not bounded")
+    return build_certificate(formation, "exact", radius, v_bound, assumptions=(START_AT_REST, how),
+                             data=data, lower_bound=lower)
+
+
+def check_exact(cert: Certificate) -> None:
+    """Re-check an ``exact`` certificate's data; raise CertificationError if it fails."""
+    data = cert.data
+    if "l1_bounds" not in data:
+        return
+    K = data["channel_bounds"]
+    rtol = data["rtol"]
+    for name, per in data["l1_bounds"].items():
+        i = cert.names.index(name)
+        lo = sum(K[j] * v[0] for j, v in per.items())
+        up = sum(K[j] * v[1] for j, v in per.items())
+        where = f"certificate (exact): robot {name!r}"
+        if any(v[0] > v[1] for v in per.values()):
+            raise CertificationError(f"{where}: an L1 lower bound exceeds its upper bound")
+        if not np.isclose(up, cert.radius[i], rtol=1e-12, atol=0):
+            raise CertificationError(
+                f"{where}: radius {cert.radius[i]} != sum K_j U_ij = {up}")
+        if not np.isclose(lo, cert.lower_bound[i], rtol=1e-12, atol=0):
+            raise CertificationError(f"{where}: lower bound != sum K_j L_ij")
+        if up - lo > rtol * lo + 1e-300:
+            raise CertificationError(f"{where}: gap {up - lo:.3g} exceeds rtol {rtol}")

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import math
 
-from formopt.certify.certificate import Certificate
-from formopt.certify.paper import _common, _gains, edge_inputs
+from formopt.certify.certificate import Certificate, build_certificate
+from formopt.certify.paper import START_IN_LEVEL_SET, _gains, check_edges, edge_inputs
 from formopt.formation import Formation
 
-__all__ = ["certify_lemma"]
+__all__ = ["certify_lemma", "check_lemma"]
 
 
 def certify_lemma(formation: Formation) -> Certificate:
@@ -37,8 +37,13 @@ def certify_lemma(formation: Formation) -> Certificate:
                                        "iss_bound": float(iss[i])}
                   for i, g in gains.items()},
         "paths": per_robot,
-        "_Bv": Bv,
     }
-    return _common(formation, "lemma", radius, data,
-                   "||y_i|| <= sqrt(N) * M with M = sqrt(sum over the path of "
-                   "(gain_unrounded * input_bound)^2), an ISS bound on the path's edge states")
+    how = ("||y_i|| <= sqrt(N) * M with M = sqrt(sum over the path of "
+           "(gain_unrounded * input_bound)^2), an ISS bound on the path's edge states")
+    return build_certificate(formation, "lemma", radius, Bv,
+                             assumptions=(START_IN_LEVEL_SET, how), data=data)
+
+
+def check_lemma(cert: Certificate) -> None:
+    """Re-check a ``lemma`` certificate's data; raise CertificationError if it fails."""
+    check_edges(cert, "iss_bound")

@@ -26,16 +26,17 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from formopt.certify.certificate import Certificate
+from formopt.certify.certificate import START_AT_REST, Certificate, build_certificate
 from formopt.certify.dynamics import channel_bounds
-from formopt.certify.exact import ACCEL_ASSUMPTION
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
-__all__ = ["Q0", "DECAY", "EdgeGain", "edge_gain", "round_up", "edge_inputs", "certify_paper"]
+__all__ = ["Q0", "DECAY", "EdgeGain", "edge_gain", "round_up", "edge_inputs", "certify_paper",
+           "check_paper", "check_edges", "START_IN_LEVEL_SET"]
 
 Q0 = np.array([[1.0, 0.5], [0.5, 2.0]])
 DECAY = 0.5  # the paper's constant in V̇ ≤ -½‖x‖² + ...; valid since λ_min(Q0) ≈ 0.79
+START_IN_LEVEL_SET = START_AT_REST + ", inside every edge's invariant level set"
 
 
 @dataclass(frozen=True)
@@ -110,14 +111,6 @@ def edge_inputs(formation: Formation, gain_of) -> tuple[np.ndarray, np.ndarray]:
     return U, Bv
 
 
-def _accel_bounds(formation: Formation, Bv: np.ndarray) -> tuple[float, ...]:
-    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
-    out = Bv + a_ff
-    lead = formation.leader_index
-    out[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
-    return tuple(out.tolist())
-
-
 def _gains(formation: Formation) -> dict[int, EdgeGain]:
     cache: dict[tuple[float, float], EdgeGain] = {}
     out = {}
@@ -130,26 +123,6 @@ def _gains(formation: Formation) -> dict[int, EdgeGain]:
     return out
 
 
-def _common(formation: Formation, method: str, radius, data, assumption: str) -> Certificate:
-    return Certificate(
-        method=method,
-        mode=formation.mode,
-        names=formation.names,
-        radius=tuple(float(x) for x in radius),
-        lower_bound=(None,) * formation.n,
-        accel_bound=_accel_bounds(formation, data.pop("_Bv")),
-        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
-        body_radius=tuple(formation.body_radii().tolist()),
-        assumptions=(
-            "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0), "
-            "inside every edge's invariant level set",
-            ACCEL_ASSUMPTION,
-            assumption,
-        ),
-        data=data,
-    )
-
-
 def certify_paper(formation: Formation) -> Certificate:
     """Example 2.10 per edge (gain rounded up as in the paper), radii added along paths."""
     gains = _gains(formation)
@@ -160,8 +133,31 @@ def certify_paper(formation: Formation) -> Certificate:
         "edges": {formation.names[i]: {**g.to_dict(), "input_bound": float(U[i]),
                                        "edge_radius": float(rho[i])}
                   for i, g in gains.items()},
-        "_Bv": Bv,
     }
-    return _common(formation, "paper", radius, data,
-                   "||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
-                   "inequality); input_bound = K_i + bound on the parent's acceleration")
+    how = ("||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
+           "inequality); input_bound = K_i + bound on the parent's acceleration")
+    return build_certificate(formation, "paper", radius, Bv,
+                             assumptions=(START_IN_LEVEL_SET, how), data=data)
+
+
+def check_edges(cert: Certificate, per_edge_key: str) -> None:
+    """Re-check the per-edge Example 2.10 data shared by ``paper`` and ``lemma``."""
+    for name, e in cert.data.get("edges", {}).items():
+        g = edge_gain(e["kp"], e["kd"])
+        P = np.asarray(e["P"], dtype=float)
+        A = np.array([[0.0, 1.0], [-e["kp"], -e["kd"]]])
+        where = f"certificate ({cert.method}): edge {name!r}"
+        if not np.allclose(A.T @ P + P @ A, -Q0, atol=1e-9):
+            raise CertificationError(f"{where}: P does not solve A^T P + P A = -Q0")
+        if not np.isclose(g.gain, e["gain_unrounded"], rtol=1e-9):
+            raise CertificationError(
+                f"{where}: gain {e['gain_unrounded']} != recomputed {g.gain}")
+        if e["gain_paper"] < e["gain_unrounded"]:
+            raise CertificationError(f"{where}: rounded gain below the unrounded one")
+        if per_edge_key in e and e[per_edge_key] < 0:
+            raise CertificationError(f"{where}: negative {per_edge_key}")
+
+
+def check_paper(cert: Certificate) -> None:
+    """Re-check a ``paper`` certificate's data; raise CertificationError if it fails."""
+    check_edges(cert, "edge_radius")
