@@ -10,15 +10,15 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from formopt.exceptions import CertificationError
-from formopt.formation import Formation
+from formopt.exceptions import CertificationError, FormoptError
+from formopt.formation import Formation, formation_from_mapping
 
-__all__ = ["ACCEL_DEFINITION", "ACCEL_ASSUMPTION", "START_AT_REST", "Certificate",
-           "build_certificate", "install_checks"]
+__all__ = ["ACCEL_DEFINITION", "ACCEL_ASSUMPTION", "START_AT_REST", "Certificate", "Derived",
+           "build_certificate", "install_checks", "evidence", "fail"]
 
 ACCEL_DEFINITION = (
     "accel_bound[i] bounds the norm of robot i's total commanded acceleration u_i, "
@@ -31,14 +31,58 @@ ACCEL_ASSUMPTION = (
 )
 START_AT_REST = "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0)"
 
+# Relative agreement required between a stored number and its re-derivation: the
+# re-derivation repeats the same floating-point steps, so only summation order differs.
+RTOL = 1e-9
+
+
+class Derived(NamedTuple):
+    """What a method's re-check derives from a certificate's data (see :meth:`Certificate.check`).
+
+    Attributes
+    ----------
+    radius : ndarray (n,)
+    v_bound : ndarray (n,)
+        Per follower, the bound on ``‖v_i‖`` (acceleration without feed-forward).
+    lower_bound : ndarray (n,) or None
+    assumptions : (str, str)
+        The method's initial-condition and radius lines (see :func:`build_certificate`).
+    """
+
+    radius: np.ndarray
+    v_bound: np.ndarray
+    lower_bound: np.ndarray | None
+    assumptions: tuple[str, str]
+
+
+Check = Callable[["Certificate", Formation], Derived]
+
 # method name -> its re-check; installed once by formopt.certify from its METHODS table
-_CHECKS: dict[str, Callable[[Certificate], None]] = {}
+_CHECKS: dict[str, Check] = {}
 
 
-def install_checks(checks: Mapping[str, Callable[[Certificate], None]]) -> None:
+def install_checks(checks: Mapping[str, Check]) -> None:
     """Register each method's re-check (called once by :mod:`formopt.certify`)."""
     _CHECKS.clear()
     _CHECKS.update(checks)
+
+
+def fail(cert: Certificate, what: str) -> None:
+    """Raise the CertificationError of a failed re-check of ``cert``."""
+    raise CertificationError(f"certificate ({cert.method}): {what}")
+
+
+def evidence(cert: Certificate, key: str, kind: type = dict) -> Any:
+    """``cert.data[key]``, failing the check when it is missing or not a ``kind``."""
+    value = cert.data.get(key) if isinstance(cert.data, Mapping) else None
+    if not isinstance(value, kind):
+        fail(cert, f"re-check data {key!r} is missing or not a {kind.__name__}")
+    return value
+
+
+def _close(a, b, rtol: float = RTOL) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=rtol, atol=1e-300))
 
 
 def _finite_tuple(values: Any, what: str, n: int, allow_none: bool = False) -> tuple:
@@ -149,22 +193,62 @@ class Certificate:
                 "certificate": certificate}
 
     def check(self) -> None:
-        """Re-check the certificate's internal evidence; raise CertificationError if it fails.
+        """Re-derive every number of the certificate from its data; raise if one differs.
 
-        Common checks: the leader's radius is 0 and every witness deviation is at most
-        the radius; then the method's own re-check (installed by :mod:`formopt.certify`).
+        The formation it certifies is rebuilt from ``data["formation"]``; the method's
+        re-check (installed by :mod:`formopt.certify`) verifies its own evidence (Lyapunov
+        equations, matrix inequalities, L1 bounds) and re-derives radii, acceleration
+        bounds and witnesses from it. Missing data fails the check. Floating-point
+        checks: the exact-arithmetic ones are in ``verification/certify_recheck.py``.
+
+        Raises
+        ------
+        CertificationError
+            If any field disagrees with its re-derivation or the evidence is missing.
         """
+        raw = evidence(self, "formation")
+        try:
+            formation = formation_from_mapping(raw, "certificate data 'formation'")
+        except FormoptError as exc:
+            fail(self, f"re-check data 'formation' is not a valid formation ({exc})")
+        if formation.names != self.names or formation.mode != self.mode:
+            fail(self, "names or mode differ from the certified formation's")
+        if not _close(formation.offsets_from_leader(), self.offset_from_leader, 1e-12):
+            fail(self, "offset_from_leader differs from the certified formation's")
+        if not _close(formation.body_radii(), self.body_radius, 0.0):
+            fail(self, "body_radius differs from the certified formation's")
+        derived = _CHECKS[self.method](self, formation)
         for i in range(self.n):
             lb = self.lower_bound[i]
             if lb is not None and lb > self.radius[i] * (1 + 1e-12) + 1e-15:
-                raise CertificationError(
-                    f"certificate: robot {self.names[i]!r} witness {lb!r} exceeds radius "
-                    f"{self.radius[i]!r}"
-                )
-        if not any(r == 0.0 for r in self.radius):
-            raise CertificationError(
-                f"certificate ({self.method}): no robot has radius 0 (the leader's)")
-        _CHECKS[self.method](self)
+                fail(self, f"robot {self.names[i]!r} witness {lb!r} exceeds radius "
+                     f"{self.radius[i]!r}")
+        if not _close(derived.radius, self.radius):
+            bad = int(np.argmax(np.abs(np.asarray(derived.radius) - self.radius)))
+            fail(self, f"robot {self.names[bad]!r}: radius {self.radius[bad]!r} != "
+                 f"{float(derived.radius[bad])!r} re-derived from the data")
+        if derived.lower_bound is None:
+            if any(lb is not None for lb in self.lower_bound):
+                fail(self, "the method gives no witness, yet lower_bound is set")
+        elif None in self.lower_bound or not _close(derived.lower_bound, self.lower_bound):
+            fail(self, "lower_bound differs from the witness bounds in the data")
+        accel = _accel_bounds(formation, derived.v_bound)
+        if not _close(accel, self.accel_bound):
+            fail(self, "accel_bound differs from its re-derivation")
+        if self.assumptions != _assumptions(derived.assumptions):
+            fail(self, "assumptions differ from the method's")
+
+
+def _accel_bounds(formation: Formation, v_bound) -> np.ndarray:
+    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
+    accel = np.asarray(v_bound, dtype=float) + a_ff
+    lead = formation.leader_index
+    accel[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
+    return accel
+
+
+def _assumptions(lines: tuple[str, str]) -> tuple[str, str, str]:
+    return (lines[0], ACCEL_ASSUMPTION, lines[1])
 
 
 def build_certificate(formation: Formation, method: str, radius, v_bound, *,
@@ -191,10 +275,7 @@ def build_certificate(formation: Formation, method: str, radius, v_bound, *,
         Witness deviations; ``None`` for a method without a witness.
     """
     n = formation.n
-    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
-    accel = np.asarray(v_bound, dtype=float) + a_ff
-    lead = formation.leader_index
-    accel[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
+    accel = _accel_bounds(formation, v_bound)
     return Certificate(
         method=method,
         mode=formation.mode,
@@ -204,6 +285,6 @@ def build_certificate(formation: Formation, method: str, radius, v_bound, *,
         accel_bound=tuple(accel.tolist()),
         offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
         body_radius=tuple(formation.body_radii().tolist()),
-        assumptions=(assumptions[0], ACCEL_ASSUMPTION, assumptions[1]),
-        data=data,
+        assumptions=_assumptions(assumptions),
+        data={**data, "formation": formation.to_dict()},
     )

@@ -24,14 +24,18 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import minimize_scalar
 
-from formopt.certify.certificate import Certificate, build_certificate
+from formopt.certify.certificate import Certificate, Derived, build_certificate, evidence, fail
 from formopt.certify.dynamics import error_model
-from formopt.exceptions import CertificationError
+from formopt.exceptions import CertificationError, FormoptError
 from formopt.formation import Formation
 
 __all__ = ["certify_ellipsoid", "check_ellipsoid", "invariant_ellipsoid", "matrix_inequality"]
 
 _MARGIN = 1e-6  # relative inflation of Q so that M(P, α) ≺ 0 strictly
+_START = ("the formation starts inside every invariant ellipsoid, e.g. in perfect "
+          "formation at rest (x = 0)")
+_HOW = ("radius_i = sum_j K_j sqrt(c^T P_ij^-1 c) over channels j (superposition); "
+        "each (P, alpha) satisfies M(P, alpha) < 0 for a unit input bound")
 
 
 def _lyap_q(A: np.ndarray, b: np.ndarray, alpha: float, extra: float = 0.0) -> np.ndarray:
@@ -89,7 +93,6 @@ def certify_ellipsoid(formation: Formation) -> Certificate:
     """Sum over channels of the smallest invariant-ellipsoid bounds, per robot."""
     model = error_model(formation)
     n, K = formation.n, model.bounds
-    pos = {i: q for q, i in enumerate(model.followers)}
     radius = np.zeros(n)
     v_bounds = np.zeros(n)
     lead = formation.leader_index
@@ -101,9 +104,7 @@ def certify_ellipsoid(formation: Formation) -> Certificate:
         for j in channels:
             if K[j] == 0:
                 continue
-            # edges excited by channel j: those on the path at or below j
-            edges = path[: path.index(j) + 1] if j != lead else path
-            idx = [s for k in reversed(edges) for s in (2 * pos[k], 2 * pos[k] + 1)]
+            edges, idx = _chain(formation, model, i, j)
             A = model.A[np.ix_(idx, idx)]
             b = model.B[idx, j]
             for kind, row in (("y", i), ("v", n + i)):
@@ -121,34 +122,76 @@ def certify_ellipsoid(formation: Formation) -> Certificate:
                     "alpha": alpha, "P": P.tolist(), "bound_per_unit": bound,
                 })
         v_bounds[i] = v_bound
-    how = ("radius_i = sum_j K_j sqrt(c^T P_ij^-1 c) over channels j (superposition); "
-           "each (P, alpha) satisfies M(P, alpha) < 0 for a unit input bound")
-    start = ("the formation starts inside every invariant ellipsoid, e.g. in perfect "
-             "formation at rest (x = 0)")
     return build_certificate(formation, "ellipsoid", radius, v_bounds,
-                             assumptions=(start, how), data={"ellipsoids": entries})
+                             assumptions=(_START, _HOW), data={"ellipsoids": entries})
 
 
-def check_ellipsoid(cert: Certificate) -> None:
-    """Re-check an ``ellipsoid`` certificate's data; raise CertificationError if it fails."""
-    totals: dict[str, float] = {}
-    for e in cert.data.get("ellipsoids", []):
-        A, b, c, P = (np.asarray(e[k], dtype=float) for k in ("A", "b", "c", "P"))
-        alpha = float(e["alpha"])
-        where = (f"certificate (ellipsoid): robot {e['robot']!r} output {e['output']} "
-                 f"channel {e['channel']!r}")
-        if alpha <= 0 or np.linalg.eigvalsh(P)[0] <= 0:
-            raise CertificationError(f"{where}: P is not positive definite or alpha <= 0")
+def check_ellipsoid(cert: Certificate, formation: Formation) -> Derived:
+    """Re-derive an ``ellipsoid`` certificate's radii and acceleration bounds from its data.
+
+    Every (follower, output, channel with ``K_j > 0``) needs exactly one entry whose
+    ``(A, b, c)`` is the formation's chain model, with ``P ≻ 0``, ``M(P, α) ≺ 0`` and
+    ``bound² ≥ cᵀP⁻¹c``; the radius and ``‖v‖`` bounds are the ``K_j``-weighted sums.
+    """
+    model = error_model(formation)
+    K, n = model.bounds, formation.n
+    found = {}
+    for e in evidence(cert, "ellipsoids", list):
+        try:
+            key = (formation.index(e["robot"]), e["output"], formation.index(e["channel"]))
+            A, b, c, P = (np.asarray(e[k], dtype=float) for k in ("A", "b", "c", "P"))
+            alpha, bound = float(e["alpha"]), float(e["bound_per_unit"])
+        except (KeyError, TypeError, ValueError, FormoptError):
+            fail(cert, f"ellipsoid entry {str(e)[:60]!r} is incomplete")
+        if key in found:
+            fail(cert, f"two ellipsoid entries for {key}")
+        found[key] = (A, b, c, P, alpha, bound)
+    radius, v_bound = np.zeros(n), K.copy()
+    for (i, kind, j), (A, b, c, P, alpha, bound) in _required(formation, model, found, cert):
+        where = f"robot {formation.names[i]!r} output {kind} channel {formation.names[j]!r}"
+        if not alpha > 0 or P.shape != A.shape or np.linalg.eigvalsh(P)[0] <= 0:
+            fail(cert, f"{where}: P is not positive definite or alpha <= 0")
         if np.linalg.eigvalsh(matrix_inequality(A, b, P, alpha))[-1] >= 0:
-            raise CertificationError(f"{where}: M(P, alpha) is not negative definite")
-        if e["bound_per_unit"] ** 2 < float(c @ np.linalg.solve(P, c)) * (1 - 1e-12):
-            raise CertificationError(f"{where}: bound below sqrt(c^T P^-1 c)")
-        if e["output"] == "y":
-            totals[e["robot"]] = totals.get(e["robot"], 0.0) + e["channel_bound"] * e[
-                "bound_per_unit"]
-    for name, total in totals.items():
-        i = cert.names.index(name)
-        if not np.isclose(total, cert.radius[i], rtol=1e-12, atol=0):
-            raise CertificationError(
-                f"certificate (ellipsoid): robot {name!r}: radius {cert.radius[i]} != sum "
-                "of ellipsoid bounds")
+            fail(cert, f"{where}: M(P, alpha) is not negative definite")
+        if bound**2 < float(c @ np.linalg.solve(P, c)) * (1 - 1e-12):
+            fail(cert, f"{where}: bound below sqrt(c^T P^-1 c)")
+        if kind == "y":
+            radius[i] += K[j] * bound
+        else:
+            v_bound[i] += K[j] * bound
+    return Derived(radius, v_bound, None, (_START, _HOW))
+
+
+def _chain(formation: Formation, model, i: int, j: int) -> tuple[list[int], list[int]]:
+    """Edges excited by channel ``j`` on robot ``i``'s path (at or below ``j``), state indices."""
+    pos = {r: q for q, r in enumerate(model.followers)}
+    path = formation.path_to_leader(i)
+    edges = list(path[: path.index(j) + 1] if j != formation.leader_index else path)
+    idx = [s for k in reversed(edges) for s in (2 * pos[k], 2 * pos[k] + 1)]
+    return edges, idx
+
+
+def _required(formation: Formation, model, found: dict, cert: Certificate):
+    """Yield each required entry after checking it is the formation's chain model."""
+    n, K = formation.n, model.bounds
+    lead = formation.leader_index
+    need = set()
+    for i in model.followers:
+        for j in list(formation.path_to_leader(i)) + [lead]:
+            if K[j] == 0:
+                continue
+            _, idx = _chain(formation, model, i, j)
+            for kind, row in (("y", i), ("v", n + i)):
+                need.add((i, kind, j))
+                if (i, kind, j) not in found:
+                    fail(cert, f"no ellipsoid for robot {formation.names[i]!r} output "
+                         f"{kind} channel {formation.names[j]!r}")
+                A, b, c = found[(i, kind, j)][:3]
+                if not (np.array_equal(A, model.A[np.ix_(idx, idx)])
+                        and np.array_equal(b, model.B[idx, j])
+                        and np.array_equal(c, model.C[row, idx])):
+                    fail(cert, f"robot {formation.names[i]!r} output {kind} channel "
+                         f"{formation.names[j]!r}: (A, b, c) is not the formation's")
+                yield (i, kind, j), found[(i, kind, j)]
+    if set(found) - need:
+        fail(cert, "an ellipsoid entry belongs to no robot-channel pair of the formation")

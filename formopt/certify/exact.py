@@ -29,7 +29,14 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from formopt.certify.certificate import START_AT_REST, Certificate, build_certificate
+from formopt.certify.certificate import (
+    START_AT_REST,
+    Certificate,
+    Derived,
+    build_certificate,
+    evidence,
+    fail,
+)
 from formopt.certify.dynamics import (
     EdgeForest,
     ErrorModel,
@@ -40,8 +47,11 @@ from formopt.certify.dynamics import (
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
-__all__ = ["certify_exact", "check_exact", "cascade_lyapunov", "l1_norms"]
+__all__ = ["certify_exact", "check_exact", "cascade_lyapunov", "l1_norms", "edge_l1"]
 
+_HOW = ("radius = sum_j K_j * (proven upper bound on ||g_ij||_1): sampled exactly "
+        "(matrix exponential), interval quadrature error and the tail past the "
+        "horizon bounded explicitly; floating-point rounding is not bounded")
 _TAIL_RTOL = 5e-5  # tail budget, a twentieth of the default 0.1 % accuracy
 _STEP = 0.1        # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
 _DENSE_ABOVE = 0.1    # density above which one-step maps are stored dense (many columns)
@@ -445,42 +455,81 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
         lower[list(f)] = lo_y
         fi = list(f)
         v_bound[fi] = res["upper"][m:] @ K + K[fi]
-        l1 = {}
         names = formation.names
-        lo_l, up_l = res["lower"][:m].tolist(), res["upper"][:m].tolist()
-        for a, i in enumerate(f):
-            l1[names[i]] = {names[j]: [lo_l[a][j], up_l[a][j]]
-                            for j in range(n) if up_l[a][j] > 0 or lo_l[a][j] > 0}
+        tables = []
+        for rows in (slice(0, m), slice(m, 2 * m)):
+            lo_l, up_l = res["lower"][rows].tolist(), res["upper"][rows].tolist()
+            tables.append({names[i]: {names[j]: [lo_l[a][j], up_l[a][j]]
+                                      for j in range(n) if up_l[a][j] > 0 or lo_l[a][j] > 0}
+                           for a, i in enumerate(f)})
         data.update(
             dt_s=res["dt"], horizon_s=res["horizon"], rtol=rtol,
             shared_responses=bool(res["shared"]), responses=int(res["responses"]),
-            l1_bounds=l1, witness=_witness(formation, res),
+            l1_bounds=tables[0], accel_l1_bounds=tables[1], witness=_witness(formation, res),
         )
-    how = ("radius = sum_j K_j * (proven upper bound on ||g_ij||_1): sampled exactly "
-           "(matrix exponential), interval quadrature error and the tail past the "
-           "horizon bounded explicitly; floating-point rounding is not bounded")
-    return build_certificate(formation, "exact", radius, v_bound, assumptions=(START_AT_REST, how),
+    return build_certificate(formation, "exact", radius, v_bound, assumptions=(START_AT_REST, _HOW),
                              data=data, lower_bound=lower)
 
 
-def check_exact(cert: Certificate) -> None:
-    """Re-check an ``exact`` certificate's data; raise CertificationError if it fails."""
-    data = cert.data
-    if "l1_bounds" not in data:
-        return
-    K = data["channel_bounds"]
-    rtol = data["rtol"]
-    for name, per in data["l1_bounds"].items():
-        i = cert.names.index(name)
-        lo = sum(K[j] * v[0] for j, v in per.items())
-        up = sum(K[j] * v[1] for j, v in per.items())
-        where = f"certificate (exact): robot {name!r}"
-        if any(v[0] > v[1] for v in per.values()):
-            raise CertificationError(f"{where}: an L1 lower bound exceeds its upper bound")
-        if not np.isclose(up, cert.radius[i], rtol=1e-12, atol=0):
-            raise CertificationError(
-                f"{where}: radius {cert.radius[i]} != sum K_j U_ij = {up}")
-        if not np.isclose(lo, cert.lower_bound[i], rtol=1e-12, atol=0):
-            raise CertificationError(f"{where}: lower bound != sum K_j L_ij")
-        if up - lo > rtol * lo + 1e-300:
-            raise CertificationError(f"{where}: gap {up - lo:.3g} exceeds rtol {rtol}")
+def edge_l1(kp: float, kd: float) -> float:
+    """``‖g‖₁`` of ``g = L⁻¹[1/(s² + kd s + kp)]``: ``1/kp`` unless underdamped, else
+    ``coth(πζ/(2√(1-ζ²)))/kp`` (``g`` alternates with a fixed decay per half period)."""
+    zeta = kd / (2 * math.sqrt(kp))
+    if zeta >= 1:
+        return 1.0 / kp
+    return 1.0 / math.tanh(math.pi * zeta / (2 * math.sqrt(1 - zeta**2))) / kp
+
+
+def check_exact(cert: Certificate, formation: Formation) -> Derived:
+    """Re-derive an ``exact`` certificate's radii, witnesses and acceleration bounds.
+
+    Every (follower, channel reaching it with ``K_j > 0``) needs ``[lower, upper]`` L1
+    bounds of its ``y`` and ``v`` responses, ``lower <= upper`` within ``rtol``; radius,
+    lower bound and ``‖v‖`` bound are their ``K_j``-weighted sums. The L1 bounds
+    themselves are re-integrated independently in ``verification/certify_recheck.py``.
+    """
+    model = error_model(formation)
+    K, n = model.bounds, formation.n
+    names = formation.names
+    stored = evidence(cert, "channel_bounds")
+    if [stored.get(x) for x in names] != K.tolist():
+        fail(cert, "channel_bounds differ from the formation's")
+    radius, lower, v_bound = np.zeros(n), np.zeros(n), K.copy()
+    if model.followers:
+        rtol = float(evidence(cert, "rtol", float))
+        tables = (evidence(cert, "l1_bounds"), evidence(cert, "accel_l1_bounds"))
+        lead = formation.leader_index
+        for i in model.followers:
+            reach = set(formation.path_to_leader(i)) | {lead}
+            for what, table in zip(("y", "v"), tables, strict=True):
+                per = table.get(names[i], {})
+                if not isinstance(per, dict) or not set(per) <= {names[j] for j in reach}:
+                    fail(cert, f"robot {names[i]!r}: {what} L1 bounds name a channel that "
+                         "does not reach it")
+                lo = up = 0.0
+                for j in sorted(reach):
+                    bounds = per.get(names[j])
+                    if bounds is None:
+                        if K[j] > 0:
+                            fail(cert, f"robot {names[i]!r}: no {what} L1 bound for "
+                                 f"channel {names[j]!r}")
+                        continue
+                    if not (0 <= bounds[0] <= bounds[1]):
+                        fail(cert, f"robot {names[i]!r}: {what} L1 bounds {bounds} of "
+                             f"channel {names[j]!r} are not 0 <= lower <= upper")
+                    lo += K[j] * bounds[0]
+                    up += K[j] * bounds[1]
+                own = per.get(names[i])
+                if what == "y" and own is not None:
+                    # channel i drives edge i alone: 1/(s² + kd s + kp), a closed form
+                    true = edge_l1(formation.robots[i].kp, formation.robots[i].kd)
+                    if not own[0] * (1 - 1e-9) <= true <= own[1] * (1 + 1e-9):
+                        fail(cert, f"robot {names[i]!r}: L1 bounds {own} of its own channel "
+                             f"miss the closed form {true!r} for its gains")
+                if up - lo > rtol * lo + 1e-300 and what == "y":
+                    fail(cert, f"robot {names[i]!r}: gap {up - lo:.3g} exceeds rtol {rtol}")
+                if what == "y":
+                    radius[i], lower[i] = up, lo
+                else:
+                    v_bound[i] += up
+    return Derived(radius, v_bound, lower, (START_AT_REST, _HOW))

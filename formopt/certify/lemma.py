@@ -12,11 +12,16 @@ from __future__ import annotations
 
 import math
 
-from formopt.certify.certificate import Certificate, build_certificate
+import numpy as np
+
+from formopt.certify.certificate import RTOL, Certificate, Derived, build_certificate, fail
 from formopt.certify.paper import START_IN_LEVEL_SET, _gains, check_edges, edge_inputs
 from formopt.formation import Formation
 
 __all__ = ["certify_lemma", "check_lemma"]
+
+_HOW = ("||y_i|| <= sqrt(N) * M with M = sqrt(sum over the path of "
+        "(gain_unrounded * input_bound)^2), an ISS bound on the path's edge states")
 
 
 def certify_lemma(formation: Formation) -> Certificate:
@@ -38,12 +43,19 @@ def certify_lemma(formation: Formation) -> Certificate:
                   for i, g in gains.items()},
         "paths": per_robot,
     }
-    how = ("||y_i|| <= sqrt(N) * M with M = sqrt(sum over the path of "
-           "(gain_unrounded * input_bound)^2), an ISS bound on the path's edge states")
     return build_certificate(formation, "lemma", radius, Bv,
-                             assumptions=(START_IN_LEVEL_SET, how), data=data)
+                             assumptions=(START_IN_LEVEL_SET, _HOW), data=data)
 
 
-def check_lemma(cert: Certificate) -> None:
-    """Re-check a ``lemma`` certificate's data; raise CertificationError if it fails."""
-    check_edges(cert, "iss_bound")
+def check_lemma(cert: Certificate, formation: Formation) -> Derived:
+    """Re-derive a ``lemma`` certificate's radii from its data (paper's edge checks + paths)."""
+    entries, Bv = check_edges(cert, formation)
+    iss = {i: float(e["gain_unrounded"]) * float(e["input_bound"]) for i, e in entries.items()}
+    for i, e in entries.items():
+        if not np.isclose(e.get("iss_bound", math.nan), iss[i], rtol=RTOL, atol=0):
+            fail(cert, f"edge {formation.names[i]!r}: iss_bound != gain * input_bound")
+    radius = []
+    for i in range(formation.n):
+        path = formation.path_to_leader(i)
+        radius.append(math.sqrt(len(path)) * math.sqrt(sum(iss[k] ** 2 for k in path)))
+    return Derived(np.array(radius), Bv, None, (START_IN_LEVEL_SET, _HOW))

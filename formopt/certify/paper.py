@@ -26,7 +26,15 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from formopt.certify.certificate import START_AT_REST, Certificate, build_certificate
+from formopt.certify.certificate import (
+    RTOL,
+    START_AT_REST,
+    Certificate,
+    Derived,
+    build_certificate,
+    evidence,
+    fail,
+)
 from formopt.certify.dynamics import channel_bounds
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
@@ -37,6 +45,8 @@ __all__ = ["Q0", "DECAY", "EdgeGain", "edge_gain", "round_up", "edge_inputs", "c
 Q0 = np.array([[1.0, 0.5], [0.5, 2.0]])
 DECAY = 0.5  # the paper's constant in V̇ ≤ -½‖x‖² + ...; valid since λ_min(Q0) ≈ 0.79
 START_IN_LEVEL_SET = START_AT_REST + ", inside every edge's invariant level set"
+_HOW = ("||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
+        "inequality); input_bound = K_i + bound on the parent's acceleration")
 
 
 @dataclass(frozen=True)
@@ -134,30 +144,76 @@ def certify_paper(formation: Formation) -> Certificate:
                                        "edge_radius": float(rho[i])}
                   for i, g in gains.items()},
     }
-    how = ("||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
-           "inequality); input_bound = K_i + bound on the parent's acceleration")
     return build_certificate(formation, "paper", radius, Bv,
-                             assumptions=(START_IN_LEVEL_SET, how), data=data)
+                             assumptions=(START_IN_LEVEL_SET, _HOW), data=data)
 
 
-def check_edges(cert: Certificate, per_edge_key: str) -> None:
-    """Re-check the per-edge Example 2.10 data shared by ``paper`` and ``lemma``."""
-    for name, e in cert.data.get("edges", {}).items():
-        g = edge_gain(e["kp"], e["kd"])
-        P = np.asarray(e["P"], dtype=float)
-        A = np.array([[0.0, 1.0], [-e["kp"], -e["kd"]]])
-        where = f"certificate ({cert.method}): edge {name!r}"
+def check_edges(cert: Certificate, formation: Formation) -> tuple[dict, np.ndarray]:
+    """Re-derive the per-edge Example 2.10 data shared by ``paper`` and ``lemma``.
+
+    Every follower needs an edge entry with the formation's gains and a ``P`` that
+    solves ``AᵀP + PA = -Q₀``; ``γ``, its rounding and the acceleration gain are
+    recomputed from ``P``, and the input bounds ``U`` along the tree.
+
+    Returns
+    -------
+    edges : dict
+        Robot index → its data entry (``input_bound`` checked against ``U``).
+    v_bound : ndarray (n,)
+        Re-derived acceleration bound ``B_i`` of every robot (the leader's channel).
+    """
+    edges = evidence(cert, "edges")
+    parents = formation.parent_indices
+    followers = [i for i in range(formation.n) if parents[i] != -1]
+    if set(edges) != {formation.names[i] for i in followers}:
+        fail(cert, "'edges' must have one entry per follower")
+    entries, accel_gain = {}, {}
+    for i in followers:
+        name, r = formation.names[i], formation.robots[i]
+        e = edges[name]
+        where = f"edge {name!r}"
+        try:
+            kp, kd, P = float(e["kp"]), float(e["kd"]), np.asarray(e["P"], dtype=float)
+            gain, paper = float(e["gain_unrounded"]), float(e["gain_paper"])
+        except (KeyError, TypeError, ValueError):
+            fail(cert, f"{where}: kp, kd, P, gain_unrounded or gain_paper missing")
+        if (kp, kd) != (r.kp, r.kd) or P.shape != (2, 2) or not np.array_equal(P, P.T):
+            fail(cert, f"{where}: gains differ from the formation's or P is not symmetric 2x2")
+        A = np.array([[0.0, 1.0], [-kp, -kd]])
         if not np.allclose(A.T @ P + P @ A, -Q0, atol=1e-9):
-            raise CertificationError(f"{where}: P does not solve A^T P + P A = -Q0")
-        if not np.isclose(g.gain, e["gain_unrounded"], rtol=1e-9):
-            raise CertificationError(
-                f"{where}: gain {e['gain_unrounded']} != recomputed {g.gain}")
-        if e["gain_paper"] < e["gain_unrounded"]:
-            raise CertificationError(f"{where}: rounded gain below the unrounded one")
-        if per_edge_key in e and e[per_edge_key] < 0:
-            raise CertificationError(f"{where}: negative {per_edge_key}")
+            fail(cert, f"{where}: P does not solve A^T P + P A = -Q0")
+        lam = np.linalg.eigvalsh(P)
+        if not lam[0] > 0:
+            fail(cert, f"{where}: P is not positive definite")
+        rho = float(np.linalg.norm(2 * P[:, 1])) / DECAY
+        if not np.isclose(math.sqrt(lam[1] / lam[0]) * rho, gain, rtol=RTOL, atol=0):
+            fail(cert, f"{where}: gain {gain} != its re-derivation from P")
+        if paper != round_up(gain):
+            fail(cert, f"{where}: gain_paper {paper} != gain_unrounded rounded up")
+        kappa = np.array([kp, kd])
+        accel_gain[i] = math.sqrt(float(lam[1]) * rho**2 * float(kappa @ np.linalg.solve(P, kappa)))
+        entries[i] = e
+    K = channel_bounds(formation)
+    U, Bv = np.zeros(formation.n), np.zeros(formation.n)
+    for i in formation.topological_order():
+        p = parents[i]
+        if p == -1:
+            Bv[i] = K[i]
+            continue
+        U[i] = K[i] + Bv[p]
+        Bv[i] = K[i] + accel_gain[i] * U[i]
+        if not np.isclose(entries[i].get("input_bound", math.nan), U[i], rtol=RTOL, atol=0):
+            fail(cert, f"edge {formation.names[i]!r}: input_bound != its re-derivation "
+                 f"{U[i]!r}")
+    return entries, Bv
 
 
-def check_paper(cert: Certificate) -> None:
-    """Re-check a ``paper`` certificate's data; raise CertificationError if it fails."""
-    check_edges(cert, "edge_radius")
+def check_paper(cert: Certificate, formation: Formation) -> Derived:
+    """Re-derive a ``paper`` certificate's radii from its data (see :func:`check_edges`)."""
+    entries, Bv = check_edges(cert, formation)
+    rho = {i: float(e["gain_paper"]) * float(e["input_bound"]) for i, e in entries.items()}
+    for i, e in entries.items():
+        if not np.isclose(e.get("edge_radius", math.nan), rho[i], rtol=RTOL, atol=0):
+            fail(cert, f"edge {formation.names[i]!r}: edge_radius != gain_paper * input_bound")
+    radius = [sum(rho[k] for k in formation.path_to_leader(i)) for i in range(formation.n)]
+    return Derived(np.array(radius), Bv, None, (START_IN_LEVEL_SET, _HOW))
