@@ -10,7 +10,12 @@ import pytest
 from formopt.certify import certify
 from formopt.formation import load_formation
 from verification.cases import chain, random_tree
-from verification.certify_recheck import pair_system, recheck_ellipsoid, recheck_exact
+from verification.certify_recheck import (
+    pair_system,
+    recheck,
+    recheck_ellipsoid,
+    recheck_exact,
+)
 from verification.example_2_10 import comparison_rows, markdown_table, reproduce
 from verification.falsify import falsify
 
@@ -33,6 +38,26 @@ def test_exact_l1_norms_agree_with_independent_quadrature():
     f = random_tree(4, 7, mode="follow")
     results = recheck_exact(f, certify(f, "exact"), extra_s=5.0)
     assert results and all(r["ok"] for r in results)
+
+
+@pytest.mark.parametrize("method", ["paper", "lemma", "ellipsoid", "exact"])
+def test_independent_recheck_passes_every_method_and_catches_a_consistent_forgery(method):
+    f = random_tree(4, 5, mode="follow")
+    cert = certify(f, method)
+    results = recheck(f, cert)
+    assert results and all(r["ok"] for r in results)
+    # a forgery that check() cannot see (radius and its evidence shrunk together)
+    if method in ("paper", "lemma"):
+        forged = replace(cert, radius=tuple(0.9 * r for r in cert.radius))
+    elif method == "ellipsoid":
+        entries = [dict(e, bound_per_unit=0.5 * e["bound_per_unit"])
+                   for e in cert.data["ellipsoids"]]
+        forged = replace(cert, data={**cert.data, "ellipsoids": entries})
+    else:
+        l1 = {r: {c: [0.5 * lo, 0.5 * up] for c, (lo, up) in per.items()}
+              for r, per in cert.data["l1_bounds"].items()}
+        forged = replace(cert, data={**cert.data, "l1_bounds": l1})
+    assert not all(r["ok"] for r in recheck(f, forged))
 
 
 def test_ellipsoid_exact_recheck_on_a_chain():

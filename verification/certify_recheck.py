@@ -1,4 +1,10 @@
-"""Independent re-checks of ``ellipsoid`` and ``exact`` certificates.
+"""Independent re-checks of certificates of all four methods.
+
+* ``paper`` and ``lemma``: each edge's Lyapunov matrix is solved again in exact
+  rationals from the formation's gains (``AᵀP + PA = -Q₀`` is three linear equations),
+  ``Q₀ ⪰ ½I`` is checked exactly, and the gain ``γ``, the acceleration gain, the input
+  bounds along the tree and every radius are recomputed with 40-digit decimals; the
+  certificate's numbers must agree to ``1e-12`` and the rounded gain must be ``≥ γ``.
 
 * ``ellipsoid``: every stored ``(P, α)`` is converted to exact rationals and the matrix
   inequality ``M(P, α) = [[AᵀP + PA + αP, Pb], [bᵀP, -α]] ≺ 0``, ``P ≻ 0`` and
@@ -14,8 +20,10 @@ Run ``python -m verification.certify_recheck`` for the three example formations.
 
 from __future__ import annotations
 
+import decimal
 import math
 import sys
+from decimal import Decimal
 from fractions import Fraction
 from pathlib import Path
 
@@ -24,10 +32,11 @@ import scipy.integrate
 import scipy.linalg
 import scipy.optimize
 
-from formopt.certify import Certificate, certify
+from formopt.certify import METHODS, Certificate, certify
 from formopt.formation import Formation, load_formation
 
-__all__ = ["positive_definite", "recheck_ellipsoid", "pair_system", "l1_quad", "recheck_exact"]
+__all__ = ["positive_definite", "recheck_paper", "recheck_ellipsoid", "pair_system", "l1_quad",
+           "recheck_exact", "recheck"]
 
 Matrix = list[list[Fraction]]
 
@@ -62,6 +71,74 @@ def _solve(M: Matrix, v: list[Fraction]) -> list[Fraction]:
                 f = a[i][k] / a[k][k]
                 a[i] = [x - f * y for x, y in zip(a[i], a[k], strict=True)]
     return [a[i][n] / a[i][i] for i in range(n)]
+
+
+def _dec(x: Fraction) -> Decimal:
+    return Decimal(x.numerator) / Decimal(x.denominator)
+
+
+def _edge_gains(kp: float, kd: float) -> tuple[Decimal, Decimal]:
+    """``(γ, accel_gain)`` of one PD edge, from the exact rational Lyapunov solution."""
+    a, b = Fraction(kp), Fraction(kd)
+    q11, q12, q22 = Fraction(1), Fraction(1, 2), Fraction(2)
+    # A = [[0, 1], [-a, -b]]; AᵀP + PA = -Q₀ entrywise, P = [[p, r], [r, s]]:
+    # (1,1): -2a r = -q11; (1,2): p - b r - a s = -q12; (2,2): 2 r - 2 b s = -q22
+    r = q11 / (2 * a)
+    s = (2 * r + q22) / (2 * b)
+    p = -q12 + b * r + a * s
+    # the decay ½: Q₀ - ½I must be positive semidefinite (exact 2x2 test)
+    assert q11 - Fraction(1, 2) >= 0 and (q11 - Fraction(1, 2)) * (q22 - Fraction(1, 2)) >= q12**2
+    tr, det = p + s, p * s - r * r
+    assert p > 0 and det > 0, "P is not positive definite"
+    disc = _dec(tr * tr - 4 * det).sqrt()
+    lam_max, lam_min = (_dec(tr) + disc) / 2, (_dec(tr) - disc) / 2
+    pb = (4 * (_dec(r) ** 2 + _dec(s) ** 2)).sqrt()  # ‖2Pb‖, b = (0, 1)
+    rho = pb / Decimal("0.5")
+    gain = (lam_max / lam_min).sqrt() * rho
+    # κᵀP⁻¹κ with κ = (kp, kd), P⁻¹ = [[s, -r], [-r, p]] / det
+    kpk = (s * a * a - 2 * r * a * b + p * b * b) / det
+    accel = (lam_max * rho * rho * _dec(kpk)).sqrt()
+    return gain, accel
+
+
+def recheck_paper(formation: Formation, cert: Certificate) -> list[dict]:
+    """Recompute a ``paper`` or ``lemma`` certificate in exact rationals / 40 digits."""
+    decimal.getcontext().prec = 40
+    parents = formation.parent_indices
+    K = [Decimal(r.disturbance) for r in formation.robots]
+    lead = formation.leader_index
+    if formation.mode == "follow":
+        K[lead] += Decimal(formation.leader_accel_max)
+    gains = {i: _edge_gains(r.kp, r.kd) for i, r in enumerate(formation.robots)
+             if parents[i] != -1}
+    U, Bv = {}, {}
+    for i in formation.topological_order():
+        if parents[i] == -1:
+            Bv[i] = K[i]
+            continue
+        U[i] = K[i] + Bv[parents[i]]
+        Bv[i] = K[i] + gains[i][1] * U[i]
+    out = []
+    edges = cert.data["edges"]
+    for i in range(formation.n):
+        path = formation.path_to_leader(i)
+        if cert.method == "paper":
+            true = sum((Decimal(edges[formation.names[k]]["gain_paper"]) * U[k]
+                        for k in path), Decimal(0))
+        else:
+            m2 = sum(((gains[k][0] * U[k]) ** 2 for k in path), Decimal(0))
+            true = (Decimal(len(path)) * m2).sqrt()
+        rounded_ok = all(Decimal(edges[formation.names[k]]["gain_paper"]) >= gains[k][0]
+                         for k in path)
+        rel = abs(Decimal(cert.radius[i]) - true) / max(true, Decimal("1e-300"))
+        ok = rel <= Decimal("1e-12") and rounded_ok
+        if parents[i] != -1:
+            a_ff = Decimal(formation.leader_accel_max if formation.mode == "broadcast" else 0)
+            acc = Bv[i] + a_ff
+            ok = ok and abs(Decimal(cert.accel_bound[i]) - acc) <= Decimal("1e-12") * acc
+        out.append({"robot": formation.names[i], "radius": cert.radius[i],
+                    "recomputed": float(true), "ok": bool(ok)})
+    return out
 
 
 def recheck_ellipsoid(cert: Certificate) -> list[dict]:
@@ -198,20 +275,33 @@ def l1_quad(A: np.ndarray, b: np.ndarray, c: np.ndarray, horizon: float,
 
 
 def recheck_exact(formation: Formation, cert: Certificate, *, extra_s: float = 20.0) -> list[dict]:
-    """Re-integrate every L1 norm of an ``exact`` certificate; each must lie in its bounds."""
+    """Re-integrate every L1 norm (``y`` and ``v``) of an ``exact`` certificate.
+
+    Each must lie in its ``[lower, upper]`` up to the quadrature's error estimate.
+    """
     out = []
     horizon = float(cert.data["horizon_s"]) + extra_s
-    for name, per in cert.data["l1_bounds"].items():
-        i = formation.index(name)
-        for cname, (lo, up) in per.items():
-            j = formation.index(cname)
-            A, b, c = pair_system(formation, i, j, "y")
-            fastest = float(np.abs(np.linalg.eigvals(A)).max())
-            val, err = l1_quad(A, b, c, horizon, piece=1.0 / fastest)
-            ok = lo - err - 1e-12 <= val <= up + err + 1e-12
-            out.append({"robot": name, "channel": cname, "lower": lo, "quad": val,
-                        "upper": up, "quad_err": err, "ok": ok})
+    for output, key in (("y", "l1_bounds"), ("v", "accel_l1_bounds")):
+        for name, per in cert.data[key].items():
+            i = formation.index(name)
+            for cname, (lo, up) in per.items():
+                j = formation.index(cname)
+                A, b, c = pair_system(formation, i, j, output)
+                fastest = float(np.abs(np.linalg.eigvals(A)).max())
+                val, err = l1_quad(A, b, c, horizon, piece=1.0 / fastest)
+                ok = lo - err - 1e-12 <= val <= up + err + 1e-12
+                out.append({"robot": name, "output": output, "channel": cname, "lower": lo,
+                            "quad": val, "upper": up, "quad_err": err, "ok": ok})
     return out
+
+
+def recheck(formation: Formation, cert: Certificate) -> list[dict]:
+    """The independent re-check of ``cert``'s method (one dict per check, ``ok`` each)."""
+    if cert.method in ("paper", "lemma"):
+        return recheck_paper(formation, cert)
+    if cert.method == "ellipsoid":
+        return recheck_ellipsoid(cert)
+    return recheck_exact(formation, cert)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,14 +311,16 @@ def main(argv: list[str] | None = None) -> int:
     failures = 0
     for path in files:
         formation = load_formation(path)
-        ell = recheck_ellipsoid(certify(formation, "ellipsoid"))
-        ex = recheck_exact(formation, certify(formation, "exact"))
-        bad = [r for r in ell + ex if not r["ok"]]
+        results = {m: recheck(formation, certify(formation, m)) for m in METHODS}
+        bad = [r for rows in results.values() for r in rows if not r["ok"]]
         failures += len(bad)
+        ex = results["exact"]
         worst = max((r["quad"] - r["upper"]) / r["upper"] for r in ex) if ex else math.nan
-        print(f"{Path(path).name}: ellipsoid {len(ell)} matrix inequalities exact-checked, "
-              f"exact {len(ex)} L1 norms re-integrated, max (quad - upper)/upper = "
-              f"{worst:.2e}, failures {len(bad)}")
+        print(f"{Path(path).name}: paper {len(results['paper'])} and lemma "
+              f"{len(results['lemma'])} radii recomputed exactly, ellipsoid "
+              f"{len(results['ellipsoid'])} matrix inequalities exact-checked, exact "
+              f"{len(ex)} L1 norms re-integrated, max (quad - upper)/upper = {worst:.2e}, "
+              f"failures {len(bad)}")
         for r in bad:
             print(f"  FAIL {r}")
     return 1 if failures else 0
