@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import pytest
 
@@ -49,6 +50,14 @@ def field_mutations(c: Certificate):
         yield "witness dropped", {"lower_bound": (None,) * c.n}
     else:
         yield "witness invented", {"lower_bound": tuple(0.0 for _ in c.radius)}
+    pairs = list(c.pairs)
+    k = next(q for q, p in enumerate(pairs) if p.radius > 0 and c.names[0] not in (p.a, p.b))
+    yield "pair radius -1%", {"pairs": tuple(
+        replace(p, radius=0.99 * p.radius) if q == k else p for q, p in enumerate(pairs))}
+    yield "pair gap +1 cm", {"pairs": tuple(
+        replace(p, min_distance_m=p.min_distance_m + 0.01) if q == k else p
+        for q, p in enumerate(pairs))}
+    yield "pair dropped", {"pairs": tuple(pairs[:-1])}
     yield "data empty", {"data": {}}
     yield "tenfold radius, data empty", {"radius": tuple(10 * r for r in c.radius), "data": {}}
     for key in c.data:
@@ -65,7 +74,8 @@ def test_every_field_perturbation_fails(cert):
         passed.append(what)
     # data keys that carry no claim (step, horizon, counters, the witness) may go
     harmless = {f"data without {k!r}" for k in ("dt_s", "horizon_s", "shared_responses",
-                                                  "responses", "witness", "paths")}
+                                                  "responses", "witness", "pair_witness",
+                                                  "paths")}
     assert set(passed) <= harmless, f"{cert.method}: check passed after {passed}"
 
 
@@ -102,6 +112,14 @@ def evidence_mutations(c: Certificate):
             m = copy.deepcopy(dict(d))
             del m[table][name][ch]
             yield f"{table}[{name}][{ch}] removed", m
+        m = copy.deepcopy(dict(d))
+        entry = m["pair_l1_bounds"][-1]["channels"]
+        ch = next(iter(entry))
+        entry[ch][1] *= 0.9
+        yield "pair_l1_bounds upper", m
+        m = copy.deepcopy(dict(d))
+        del m["pair_l1_bounds"][-1]["channels"][ch]
+        yield "pair_l1_bounds channel removed", m
         m = copy.deepcopy(dict(d))
         first = next(iter(m["channel_bounds"]))
         m["channel_bounds"][first] *= 0.5

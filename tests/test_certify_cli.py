@@ -23,8 +23,13 @@ def test_table_by_default(capsys):
 def test_json_is_exactly_the_design_object(method, capsys):
     assert main(["certify", TRIANGLE, "--method", method, "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert set(d) == {"method", "mode", "robots", "certificate"}
+    assert set(d) == {"method", "mode", "robots", "pairs", "certificate"}
     assert d["method"] == method and d["mode"] == "broadcast"
+    assert [(p["a"], p["b"]) for p in d["pairs"]] == [("leader", "left"), ("leader", "right"),
+                                                      ("left", "right")]
+    for p in d["pairs"]:
+        assert set(p) == {"a", "b", "nominal_distance_m", "radius", "lower_bound",
+                          "min_distance_m"}
     assert [r["name"] for r in d["robots"]] == ["leader", "left", "right"]
     for r in d["robots"]:
         assert set(r) == {"name", "radius", "lower_bound", "offset_from_leader",
@@ -35,6 +40,20 @@ def test_json_is_exactly_the_design_object(method, capsys):
         assert d["robots"][1]["lower_bound"] is None
     if method == "exact":
         assert d["robots"][1]["lower_bound"] <= d["robots"][1]["radius"]
+
+
+V5 = "tests/data/v5_follow.toml"
+
+
+def test_text_output_warns_on_pairs_that_may_touch(capsys):
+    # issue 10's V: kp = kd = 2, K = 0.05, bodies 0.18 m, spacing 1 m, follow mode
+    assert main(["certify", V5, "--method", "ellipsoid"]) == 0
+    out = capsys.readouterr().out
+    assert "WARNING: robots 'L1' and 'L2' may touch" in out
+    assert "WARNING: robots 'R1' and 'R2' may touch" in out
+    assert main(["certify", V5]) == 0  # exact bounds each pair's difference itself
+    out = capsys.readouterr().out
+    assert "WARNING" not in out and "smallest certified gap 0.2" in out
 
 
 def _bad(tmp_path, text: str) -> str:

@@ -69,7 +69,7 @@ def test_two_d_worst_case_equals_scalar():
 def test_certificate_to_dict_is_the_cli_contract():
     cert = certify(load_formation("examples/paper_triangle.toml"))
     d = json.loads(json.dumps(cert.to_dict(), allow_nan=False))
-    assert set(d) == {"method", "mode", "robots", "certificate"}
+    assert set(d) == {"method", "mode", "robots", "pairs", "certificate"}
     assert set(d["robots"][0]) == {"name", "radius", "lower_bound", "offset_from_leader",
                                    "body_radius", "accel_bound"}
     assert d["robots"][1]["offset_from_leader"] == [-1.5, 0.75]

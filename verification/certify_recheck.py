@@ -13,7 +13,9 @@
 * ``exact``: each L1 norm ``‖g_ij‖₁`` is re-integrated by adaptive quadrature
   (:func:`scipy.integrate.quad`) of ``g(t) = cᵀe^{At}b`` on the pair's own path chain,
   built here from the formation (not from :mod:`formopt.certify.dynamics`), and must lie
-  in the certificate's ``[lower, upper]`` up to the quadrature's error estimate.
+  in the certificate's ``[lower, upper]`` up to the quadrature's error estimate; so must
+  every pair's difference-response L1 norm (:func:`recheck_pairs`), integrated on the
+  absolute closed loop of :mod:`verification.falsify`.
 
 Run ``python -m verification.certify_recheck`` for the three example formations.
 """
@@ -36,7 +38,7 @@ from formopt.certify import METHODS, Certificate, certify
 from formopt.formation import Formation, load_formation
 
 __all__ = ["positive_definite", "recheck_paper", "recheck_ellipsoid", "pair_system", "l1_quad",
-           "recheck_exact", "recheck"]
+           "recheck_exact", "recheck_pairs", "recheck"]
 
 Matrix = list[list[Fraction]]
 
@@ -295,13 +297,57 @@ def recheck_exact(formation: Formation, cert: Certificate, *, extra_s: float = 2
     return out
 
 
+def recheck_pairs(formation: Formation, cert: Certificate, *, extra_s: float = 20.0
+                  ) -> list[dict]:
+    """Re-check every pair of a certificate against the robots' own radii and, for
+    ``exact``, re-integrate each difference response ``‖g_aj - g_bj‖₁``.
+
+    The difference system is the absolute closed loop of :class:`verification.falsify.
+    ClosedLoop` (not the certify model): output ``r̃_a - r̃_b``, input column ``w_j``.
+    Every pair radius must be at most ``ρ_a + ρ_b`` and its ``min_distance_m`` the
+    nominal distance minus radius and bodies.
+    """
+    from verification.falsify import ClosedLoop
+
+    out = []
+    idx = {x: i for i, x in enumerate(formation.names)}
+    D = formation.offsets_from_leader()
+    body = formation.body_radii()
+    for p in cert.pairs:
+        a, b = idx[p.a], idx[p.b]
+        nominal = float(np.hypot(*(D[a] - D[b])))
+        ok = (abs(p.nominal_distance_m - nominal) <= 1e-12 * max(1.0, nominal)
+              and p.radius <= (cert.radius[a] + cert.radius[b]) * (1 + 1e-12)
+              and abs(p.min_distance_m - (nominal - p.radius - body[a] - body[b])) <= 1e-9)
+        out.append({"pair": (p.a, p.b), "kind": "geometry", "ok": bool(ok)})
+    entries = cert.data.get("pair_l1_bounds", []) if cert.method == "exact" else []
+    if not entries:
+        return out
+    loop = ClosedLoop(formation)
+    n = formation.n
+    horizon = float(cert.data["pair_witness"]["horizon_s"]) + extra_s
+    fastest = float(np.abs(np.linalg.eigvals(loop.M)).max())
+    for e in entries:
+        c = np.zeros(2 * n)
+        c[idx[e["a"]]], c[idx[e["b"]]] = 1.0, -1.0
+        for cname, (lo, up) in e["channels"].items():
+            bvec = loop.N[:, 1 + idx[cname]]
+            val, err = l1_quad(loop.M, bvec, c, horizon, piece=1.0 / fastest)
+            ok = lo - err - 1e-12 <= val <= up + err + 1e-12
+            out.append({"pair": (e["a"], e["b"]), "kind": "l1", "channel": cname,
+                        "lower": lo, "quad": val, "upper": up, "quad_err": err, "ok": ok})
+    return out
+
+
 def recheck(formation: Formation, cert: Certificate) -> list[dict]:
-    """The independent re-check of ``cert``'s method (one dict per check, ``ok`` each)."""
+    """The independent re-check of ``cert``'s method and pairs (one dict per check)."""
     if cert.method in ("paper", "lemma"):
-        return recheck_paper(formation, cert)
-    if cert.method == "ellipsoid":
-        return recheck_ellipsoid(cert)
-    return recheck_exact(formation, cert)
+        rows = recheck_paper(formation, cert)
+    elif cert.method == "ellipsoid":
+        rows = recheck_ellipsoid(cert)
+    else:
+        rows = recheck_exact(formation, cert)
+    return rows + recheck_pairs(formation, cert)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -314,13 +360,15 @@ def main(argv: list[str] | None = None) -> int:
         results = {m: recheck(formation, certify(formation, m)) for m in METHODS}
         bad = [r for rows in results.values() for r in rows if not r["ok"]]
         failures += len(bad)
-        ex = results["exact"]
+        own = {m: [r for r in rows if "pair" not in r] for m, rows in results.items()}
+        pair_l1 = [r for r in results["exact"] if r.get("kind") == "l1"]
+        ex = own["exact"] + pair_l1
         worst = max((r["quad"] - r["upper"]) / r["upper"] for r in ex) if ex else math.nan
-        print(f"{Path(path).name}: paper {len(results['paper'])} and lemma "
-              f"{len(results['lemma'])} radii recomputed exactly, ellipsoid "
-              f"{len(results['ellipsoid'])} matrix inequalities exact-checked, exact "
-              f"{len(ex)} L1 norms re-integrated, max (quad - upper)/upper = {worst:.2e}, "
-              f"failures {len(bad)}")
+        print(f"{Path(path).name}: paper {len(own['paper'])} and lemma {len(own['lemma'])} "
+              f"radii recomputed exactly, ellipsoid {len(own['ellipsoid'])} matrix "
+              f"inequalities exact-checked, exact {len(own['exact'])} robot and "
+              f"{len(pair_l1)} pair L1 norms re-integrated, max (quad - upper)/upper = "
+              f"{worst:.2e}; failures {len(bad)}")
         for r in bad:
             print(f"  FAIL {r}")
     return 1 if failures else 0

@@ -26,7 +26,8 @@ from formopt.certify import METHODS, Certificate, certify
 from formopt.formation import Formation
 from verification.cases import random_tree
 
-__all__ = ["ClosedLoop", "witness_inputs", "random_inputs", "falsify", "main"]
+__all__ = ["ClosedLoop", "witness_inputs", "pair_witness_inputs", "random_inputs", "falsify",
+           "main"]
 
 
 @dataclass
@@ -109,8 +110,22 @@ def witness_inputs(formation: Formation, cert: Certificate, robot: str,
                    rng: np.random.Generator):
     """Piecewise-constant inputs realising an ``exact`` certificate's witness for ``robot``."""
     wit = cert.data["witness"]
-    T = float(wit["horizon_s"])
-    entry = wit["robots"][robot]
+    return _entry_inputs(formation, float(wit["horizon_s"]), wit["robots"][robot], rng)
+
+
+def pair_witness_inputs(formation: Formation, cert: Certificate, a: str, b: str,
+                        rng: np.random.Generator):
+    """Inputs realising an ``exact`` certificate's witness for the pair ``(a, b)``.
+
+    Applied from perfect formation at rest, ``(y_a - y_b)(T)`` in the witness direction
+    must equal the pair's ``lower_bound``.
+    """
+    wit = cert.data["pair_witness"]
+    entry = next(e for e in wit["pairs"] if (e["a"], e["b"]) == (a, b))
+    return _entry_inputs(formation, float(wit["horizon_s"]), entry, rng)
+
+
+def _entry_inputs(formation: Formation, T: float, entry: dict, rng: np.random.Generator):
     direction = np.asarray(entry["direction"], dtype=float)
     cuts = {0.0, T}
     for ch in entry["channels"]:

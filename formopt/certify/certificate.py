@@ -18,7 +18,7 @@ from formopt.exceptions import CertificationError, FormoptError
 from formopt.formation import Formation, formation_from_mapping
 
 __all__ = ["ACCEL_DEFINITION", "ACCEL_ASSUMPTION", "START_AT_REST", "Certificate", "Derived",
-           "build_certificate", "install_checks", "evidence", "fail"]
+           "PairBound", "build_certificate", "pair_bounds", "install_checks", "evidence", "fail"]
 
 ACCEL_DEFINITION = (
     "accel_bound[i] bounds the norm of robot i's total commanded acceleration u_i, "
@@ -36,6 +36,34 @@ START_AT_REST = "the formation starts in perfect formation at rest (all e_i = 0,
 RTOL = 1e-9
 
 
+@dataclass(frozen=True)
+class PairBound:
+    """Certified separation of robots ``a`` and ``b`` (``a`` before ``b`` in the formation).
+
+    ``radius`` bounds ``‖(r_a - r_b) - d_ab‖`` (``d_ab = D_a - D_b``, the nominal
+    difference); ``min_distance_m = nominal_distance_m - radius - body_a - body_b`` is a
+    lower bound on the distance between the two bodies, negative when contact cannot be
+    excluded. ``lower_bound``: the deviation a concrete disturbance reaches (``exact``),
+    else ``None``.
+    """
+
+    a: str
+    b: str
+    nominal_distance_m: float
+    radius: float
+    lower_bound: float | None
+    min_distance_m: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``pairs`` entry of ``formopt certify --json``."""
+        return {"a": self.a, "b": self.b, "nominal_distance_m": self.nominal_distance_m,
+                "radius": self.radius, "lower_bound": self.lower_bound,
+                "min_distance_m": self.min_distance_m}
+
+
+PairMap = Mapping[tuple[int, int], tuple[float, float | None]]
+
+
 class Derived(NamedTuple):
     """What a method's re-check derives from a certificate's data (see :meth:`Certificate.check`).
 
@@ -47,12 +75,16 @@ class Derived(NamedTuple):
     lower_bound : ndarray (n,) or None
     assumptions : (str, str)
         The method's initial-condition and radius lines (see :func:`build_certificate`).
+    pairs : mapping or None
+        ``(a, b) → (radius, lower_bound)`` of the pairs the method bounds itself; the
+        others get the sum of the two radii.
     """
 
     radius: np.ndarray
     v_bound: np.ndarray
     lower_bound: np.ndarray | None
     assumptions: tuple[str, str]
+    pairs: PairMap | None = None
 
 
 Check = Callable[["Certificate", Formation], Derived]
@@ -127,6 +159,8 @@ class Certificate:
         Body radius per robot, m (not included in ``radius``).
     assumptions : tuple of str
         What the guarantee assumes (initial condition, disturbance model).
+    pairs : tuple of PairBound
+        Every pair of robots, in formation order (see :func:`pair_bounds`).
     data : mapping
         Method-specific, JSON-ready re-check data (gains, matrices, witnesses).
     """
@@ -140,6 +174,7 @@ class Certificate:
     offset_from_leader: tuple[tuple[float, float], ...]
     body_radius: tuple[float, ...]
     assumptions: tuple[str, ...]
+    pairs: tuple[PairBound, ...] = ()
     data: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -165,6 +200,7 @@ class Certificate:
             raise CertificationError(f"certificate: expected {n} offsets, got {len(offsets)}")
         object.__setattr__(self, "offset_from_leader", offsets)
         object.__setattr__(self, "assumptions", tuple(str(a) for a in self.assumptions))
+        object.__setattr__(self, "pairs", tuple(self.pairs))
 
     @property
     def n(self) -> int:
@@ -190,7 +226,12 @@ class Certificate:
             **dict(self.data),
         }
         return {"method": self.method, "mode": self.mode, "robots": robots,
-                "certificate": certificate}
+                "pairs": [p.to_dict() for p in self.pairs], "certificate": certificate}
+
+    def closest_pairs(self, count: int | None = None) -> list[PairBound]:
+        """Pairs by increasing certified ``min_distance_m`` (the first ``count``)."""
+        order = sorted(self.pairs, key=lambda p: p.min_distance_m)
+        return order if count is None else order[:count]
 
     def check(self) -> None:
         """Re-derive every number of the certificate from its data; raise if one differs.
@@ -237,6 +278,53 @@ class Certificate:
             fail(self, "accel_bound differs from its re-derivation")
         if self.assumptions != _assumptions(derived.assumptions):
             fail(self, "assumptions differ from the method's")
+        expected = pair_bounds(formation, self.radius, derived.pairs)
+        if len(expected) != len(self.pairs):
+            fail(self, f"expected {len(expected)} robot pairs, got {len(self.pairs)}")
+        for got, want in zip(self.pairs, expected, strict=True):
+            if (got.a, got.b) != (want.a, want.b) or not _close(
+                    [got.nominal_distance_m, got.radius, got.min_distance_m],
+                    [want.nominal_distance_m, want.radius, want.min_distance_m]) or (
+                    (got.lower_bound is None) != (want.lower_bound is None)) or (
+                    want.lower_bound is not None
+                    and not _close(got.lower_bound, want.lower_bound)):
+                fail(self, f"pair {want.a!r}-{want.b!r} differs from its re-derivation")
+            if got.lower_bound is not None and got.lower_bound > got.radius * (1 + 1e-12):
+                fail(self, f"pair {got.a!r}-{got.b!r}: witness exceeds its radius")
+
+
+def pair_bounds(formation: Formation, radius, own: PairMap | None = None
+                ) -> tuple[PairBound, ...]:
+    """Every pair's :class:`PairBound`: ``own[(a, b)]`` where given, else the radii's sum.
+
+    Parameters
+    ----------
+    formation : Formation
+    radius : sequence of float
+        The certified radius per robot (the leader's 0: pairs with the leader get the
+        other robot's radius, which bounds ``y_b`` itself).
+    own : mapping, optional
+        ``(a, b) → (radius, lower_bound)`` for the pairs a method bounds itself.
+    """
+    n = formation.n
+    D = formation.offsets_from_leader()
+    body = formation.body_radii()
+    rad = np.asarray(radius, dtype=float)
+    ia, ib = np.triu_indices(n, 1)
+    nominal = np.hypot(*(D[ia] - D[ib]).T) if n > 1 else np.zeros(0)
+    pr = rad[ia] + rad[ib]
+    lb: list[float | None] = [None] * len(ia)
+    if own:
+        where = {(a, b): k for k, (a, b) in enumerate(zip(ia.tolist(), ib.tolist(),
+                                                           strict=True))}
+        for key, (r, low) in own.items():
+            pr[where[key]] = r
+            lb[where[key]] = low
+    gap = nominal - pr - body[ia] - body[ib]
+    names = formation.names
+    return tuple(PairBound(names[a], names[b], d, r, low, g) for a, b, d, r, low, g in zip(
+        ia.tolist(), ib.tolist(), nominal.tolist(), pr.tolist(), lb, gap.tolist(),
+        strict=True))
 
 
 def _accel_bounds(formation: Formation, v_bound) -> np.ndarray:
@@ -253,7 +341,7 @@ def _assumptions(lines: tuple[str, str]) -> tuple[str, str, str]:
 
 def build_certificate(formation: Formation, method: str, radius, v_bound, *,
                       assumptions: tuple[str, str], data: Mapping[str, Any],
-                      lower_bound=None) -> Certificate:
+                      lower_bound=None, pairs: PairMap | None = None) -> Certificate:
     """The one way the methods assemble a :class:`Certificate`.
 
     Parameters
@@ -273,6 +361,9 @@ def build_certificate(formation: Formation, method: str, radius, v_bound, *,
         The method's re-check data (JSON-ready).
     lower_bound : array-like (n,), optional
         Witness deviations; ``None`` for a method without a witness.
+    pairs : mapping, optional
+        ``(a, b) → (radius, lower_bound)`` for the pairs the method bounds itself
+        (:func:`pair_bounds`); the others get the sum of the two radii.
     """
     n = formation.n
     accel = _accel_bounds(formation, v_bound)
@@ -286,5 +377,6 @@ def build_certificate(formation: Formation, method: str, radius, v_bound, *,
         offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
         body_radius=tuple(formation.body_radii().tolist()),
         assumptions=_assumptions(assumptions),
+        pairs=pair_bounds(formation, radius, pairs),
         data={**data, "formation": formation.to_dict()},
     )

@@ -29,6 +29,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
+from formopt.certify._quadrature import interval_l1, norm2_bound
 from formopt.certify.certificate import (
     START_AT_REST,
     Certificate,
@@ -44,6 +45,7 @@ from formopt.certify.dynamics import (
     signature_trie,
     tree_edges,
 )
+from formopt.certify.pairs import check_exact_pairs, exact_pairs
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
@@ -123,12 +125,6 @@ def _masked_logsumexp(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return safe + np.log(np.exp(v - safe).sum(axis=0))
 
 
-def _norm2_bound(M) -> float:
-    """``‖M‖₂ ≤ √(‖M‖₁ ‖M‖_∞)``, cheap and rigorous (dense or sparse ``M``)."""
-    absm = abs(M)
-    return math.sqrt(float(absm.sum(0).max()) * float(absm.sum(1).max()))
-
-
 def _dense(M) -> np.ndarray:
     return M.toarray() if scipy.sparse.issparse(M) else np.asarray(M)
 
@@ -170,10 +166,10 @@ class _Stepper:
         gam = np.linalg.solve(A, phi - np.eye(len(A))) * mask
         d = dense_above
         return cls(_compact(phi, d), _compact(gam, d), _compact(rows, d),
-                   _compact(rows @ A @ A, d), h, math.exp(_norm2_bound(A) * h), d)
+                   _compact(rows @ A @ A, d), h, math.exp(norm2_bound(A) * h), d)
 
     def doubled(self) -> _Stepper:
-        sup = self.sup_exp * max(1.0, _norm2_bound(self.phi))
+        sup = self.sup_exp * max(1.0, norm2_bound(self.phi))
         d = self.dense_above
         return _Stepper(_compact(self.phi @ self.phi, d),
                         _compact(self.gam + self.phi @ self.gam, d),
@@ -262,17 +258,9 @@ def _l1_core(edges: EdgeForest, group: scipy.sparse.csr_matrix, *, step: float,
         # sup|g''| <= max of the endpoint values + h²/8 sup|g⁗| (interpolation error)
         m2 = (np.maximum(np.abs(g2_prev), np.abs(g2))
               + (h * h / 8.0 * stepper.sup_exp) * a4 * pn_prev)
-        a, b = g_prev, g
-        same = a * b > 0
-        absa, absb = np.abs(a), np.abs(b)
-        denom = absa + absb
-        with np.errstate(invalid="ignore", divide="ignore"):
-            lin = np.where(same, 0.5 * h * denom,
-                           np.where(denom > 0, 0.5 * h * (a * a + b * b) / denom, 0.0))
-        certified = same & (np.minimum(absa, absb) > h * h * m2 / 8.0)
-        ads = np.abs(ds_prev)
+        ads, up = interval_l1(g_prev, g, ds_prev, m2, h)
         lower += ads
-        upper += np.where(certified, ads, np.maximum(ads, lin + h**3 * m2 / 12.0))
+        upper += up
         sgn = np.sign(ds_prev[:ny])
         changed = (sgn != 0) & (sgn != prev_sign)
         if changed.any():
@@ -467,8 +455,9 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
             shared_responses=bool(res["shared"]), responses=int(res["responses"]),
             l1_bounds=tables[0], accel_l1_bounds=tables[1], witness=_witness(formation, res),
         )
+    pairs, pair_data = exact_pairs(formation, model, radius, lower, rtol=rtol)
     return build_certificate(formation, "exact", radius, v_bound, assumptions=(START_AT_REST, _HOW),
-                             data=data, lower_bound=lower)
+                             data={**data, **pair_data}, lower_bound=lower, pairs=pairs)
 
 
 def edge_l1(kp: float, kd: float) -> float:
@@ -532,4 +521,6 @@ def check_exact(cert: Certificate, formation: Formation) -> Derived:
                     radius[i], lower[i] = up, lo
                 else:
                     v_bound[i] += up
-    return Derived(radius, v_bound, lower, (START_AT_REST, _HOW))
+    pairs = check_exact_pairs(cert, formation, model, radius, lower,
+                              cert.data.get("l1_bounds", {}))
+    return Derived(radius, v_bound, lower, (START_AT_REST, _HOW), pairs)

@@ -9,7 +9,7 @@ from formopt.certify import Certificate, certify
 from formopt.commands._io import print_json
 from formopt.formation import load_formation
 
-__all__ = ["run", "format_table"]
+__all__ = ["run", "format_table", "format_pairs"]
 
 
 def format_table(cert: Certificate) -> str:
@@ -24,9 +24,29 @@ def format_table(cert: Certificate) -> str:
             f"{name:<12} {cert.radius[i]:>10.4f} {'-' if lb is None else f'{lb:.4f}':>10} "
             f"{x:>9.3f} {y:>9.3f} {cert.body_radius[i]:>7.3f} {cert.accel_bound[i]:>11.3f}"
         )
+    lines.extend(format_pairs(cert))
     lines.append("assumptions:")
     lines.extend(f"  - {a}" for a in cert.assumptions)
     return "\n".join(lines)
+
+
+def format_pairs(cert: Certificate, show: int = 10) -> list[str]:
+    """The pairs summary: the closest certified gap, one warning per pair that may touch."""
+    if not cert.pairs:
+        return []
+    ranked = cert.closest_pairs()
+    close = ranked[0]
+    lines = [f"robot pairs: {len(ranked)}, smallest certified gap {close.min_distance_m:.4f} m "
+             f"({close.a}-{close.b}; bound on the pair's deviation {close.radius:.4f} m)"]
+    touching = [p for p in ranked if p.min_distance_m < 0]
+    for p in touching[:show]:
+        lines.append(
+            f"WARNING: robots {p.a!r} and {p.b!r} may touch: certified min distance "
+            f"{p.min_distance_m:.4f} m = nominal {p.nominal_distance_m:.4f} - deviation "
+            f"{p.radius:.4f} - bodies; contact cannot be excluded")
+    if len(touching) > show:
+        lines.append(f"WARNING: ... and {len(touching) - show} more pairs may touch")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:
