@@ -1,4 +1,5 @@
-"""Run-time monitors: exact clearance of disc bodies to grid obstacles, UR deviations.
+"""Run-time monitors: exact clearance of disc bodies to grid obstacles, UR deviations,
+gaps between the robots' bodies.
 
 Clearance is the exact Euclidean distance from a body centre to the union of the
 obstacle squares (closed cells of the true map) and of the space outside the map. A
@@ -15,7 +16,8 @@ from scipy.spatial import cKDTree
 
 from formopt.grid import OccupancyGrid
 
-__all__ = ["UR_TOLERANCE_M", "ACCEL_TOLERANCE", "ObstacleDistance", "deviations"]
+__all__ = ["UR_TOLERANCE_M", "ACCEL_TOLERANCE", "ObstacleDistance", "deviations", "robot_gaps",
+           "robot_contacts"]
 
 # Deviations are integrated exactly (matrix exponential, rounding < 1e-12 m) or, for
 # unicycles, by RK4 (6e-7 m measured over 30 s of fast turning at dt = 0.01 s). One
@@ -84,3 +86,38 @@ def deviations(positions: np.ndarray, leader_index: int, offsets: np.ndarray) ->
     """``‖r_i − r_leader − D_i‖`` for trajectories (steps, n, 2) -> (steps, n)."""
     y = positions - positions[:, leader_index : leader_index + 1, :] - offsets[None]
     return np.hypot(y[..., 0], y[..., 1])
+
+
+def robot_gaps(positions: np.ndarray, body_radius: np.ndarray) -> np.ndarray:
+    """Gap between every two bodies, ``‖r_a − r_b‖ − ρ_a − ρ_b``: (steps, n, 2) -> (steps, P).
+
+    Pairs ``a < b`` in ``numpy.triu_indices(n, 1)`` order (that of
+    :attr:`formopt.certify.Certificate.pairs`); a negative gap is an overlap.
+    """
+    pos = np.asarray(positions, dtype=float)
+    rho = np.asarray(body_radius, dtype=float)
+    ia, ib = np.triu_indices(pos.shape[1], 1)
+    d = pos[:, ia, :] - pos[:, ib, :]
+    return np.hypot(d[..., 0], d[..., 1]) - (rho[ia] + rho[ib])[None, :]
+
+
+def robot_contacts(positions: np.ndarray, body_radius: np.ndarray,
+                   chunk_steps: int = 4096) -> tuple[int, float | None]:
+    """``(robot_collisions, min_robot_gap_m)`` of a trajectory (steps, n, 2).
+
+    ``robot_collisions`` counts (step, pair) with overlapping bodies (gap < 0; touching
+    is not a collision, as for obstacles); ``min_robot_gap_m`` is the smallest gap over
+    all steps and pairs, ``None`` for a single robot. Steps are processed in chunks so
+    that memory stays ``O(chunk_steps · n²)``.
+    """
+    pos = np.asarray(positions, dtype=float)
+    if pos.ndim != 3 or pos.shape[-1] != 2:
+        raise ValueError(f"robot_contacts: positions must be (steps, n, 2), got {pos.shape}")
+    if pos.shape[1] < 2 or pos.shape[0] == 0:
+        return 0, None
+    collisions, smallest = 0, math.inf
+    for k in range(0, pos.shape[0], chunk_steps):
+        gaps = robot_gaps(pos[k:k + chunk_steps], body_radius)
+        collisions += int(np.count_nonzero(gaps < 0))
+        smallest = min(smallest, float(gaps.min()))
+    return collisions, smallest

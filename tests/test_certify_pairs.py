@@ -119,3 +119,32 @@ def test_single_robot_has_no_pairs_and_identical_robots_cancel():
     assert p.radius < 0.5 * (cert.radius[1] + cert.radius[2])
     own = math.hypot(*f.offsets_from_leader()[1] - f.offsets_from_leader()[2])
     assert p.nominal_distance_m == pytest.approx(own)
+
+
+def test_require_separation_names_the_pair():
+    from formopt.certify import require_separation
+    from formopt.exceptions import InfeasibleError
+
+    f = load_formation(V5)
+    require_separation(certify(f, "exact"))  # exact proves the V separated
+    with pytest.raises(InfeasibleError, match=r"robots 'L1' and 'L2' may touch \(1 more"):
+        require_separation(certify(f, "ellipsoid"))
+
+
+def test_robot_contacts_counts_overlaps_against_brute_force():
+    from formopt.monitors import robot_contacts, robot_gaps
+
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(0, 2, (50, 4, 2))
+    body = np.array([0.1, 0.2, 0.15, 0.3])
+    gaps = robot_gaps(pos, body)
+    count, smallest = 0, math.inf
+    for k in range(50):
+        for q, (a, b) in enumerate(zip(*np.triu_indices(4, 1), strict=True)):
+            g = math.dist(pos[k, a], pos[k, b]) - body[a] - body[b]
+            assert gaps[k, q] == pytest.approx(g, abs=1e-12)
+            count += g < 0
+            smallest = min(smallest, g)
+    assert robot_contacts(pos, body, chunk_steps=7) == (count, pytest.approx(smallest))
+    assert count > 0
+    assert robot_contacts(pos[:, :1], body[:1]) == (0, None)

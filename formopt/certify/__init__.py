@@ -28,7 +28,9 @@ from formopt.certify.certificate import (
     ACCEL_ASSUMPTION,
     ACCEL_DEFINITION,
     Certificate,
+    PairBound,
     install_checks,
+    require_separation,
 )
 from formopt.certify.dynamics import channel_bounds, error_dynamics, error_model
 from formopt.certify.ellipsoid import certify_ellipsoid, check_ellipsoid
@@ -44,7 +46,9 @@ __all__ = [
     "ACCEL_DEFINITION",
     "ACCEL_ASSUMPTION",
     "Certificate",
+    "PairBound",
     "certify",
+    "require_separation",
     "error_dynamics",
     "error_model",
     "channel_bounds",

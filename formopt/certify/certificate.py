@@ -14,11 +14,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from formopt.exceptions import CertificationError, FormoptError
+from formopt.exceptions import CertificationError, FormoptError, InfeasibleError
 from formopt.formation import Formation, formation_from_mapping
 
 __all__ = ["ACCEL_DEFINITION", "ACCEL_ASSUMPTION", "START_AT_REST", "Certificate", "Derived",
-           "PairBound", "build_certificate", "pair_bounds", "install_checks", "evidence", "fail"]
+           "PairBound", "build_certificate", "pair_bounds", "require_separation",
+           "install_checks", "evidence", "fail"]
 
 ACCEL_DEFINITION = (
     "accel_bound[i] bounds the norm of robot i's total commanded acceleration u_i, "
@@ -281,16 +282,21 @@ class Certificate:
         expected = pair_bounds(formation, self.radius, derived.pairs)
         if len(expected) != len(self.pairs):
             fail(self, f"expected {len(expected)} robot pairs, got {len(self.pairs)}")
-        for got, want in zip(self.pairs, expected, strict=True):
-            if (got.a, got.b) != (want.a, want.b) or not _close(
-                    [got.nominal_distance_m, got.radius, got.min_distance_m],
-                    [want.nominal_distance_m, want.radius, want.min_distance_m]) or (
-                    (got.lower_bound is None) != (want.lower_bound is None)) or (
-                    want.lower_bound is not None
-                    and not _close(got.lower_bound, want.lower_bound)):
-                fail(self, f"pair {want.a!r}-{want.b!r} differs from its re-derivation")
-            if got.lower_bound is not None and got.lower_bound > got.radius * (1 + 1e-12):
-                fail(self, f"pair {got.a!r}-{got.b!r}: witness exceeds its radius")
+
+        def table(pairs):
+            keys = [(p.a, p.b, p.lower_bound is None) for p in pairs]
+            nums = [(p.nominal_distance_m, p.radius, p.min_distance_m,
+                     0.0 if p.lower_bound is None else p.lower_bound) for p in pairs]
+            return keys, np.array(nums, dtype=float).reshape(-1, 4)
+
+        (got_keys, got), (want_keys, want) = table(self.pairs), table(expected)
+        if got_keys != want_keys or not _close(got, want):
+            bad = next(q for q in range(len(got_keys)) if got_keys[q] != want_keys[q]
+                       or not _close(got[q], want[q]))
+            fail(self, f"pair {want_keys[bad][0]!r}-{want_keys[bad][1]!r} differs from its "
+                 "re-derivation")
+        if np.any(got[:, 3] > got[:, 1] * (1 + 1e-12)):
+            fail(self, "a pair's witness exceeds its radius")
 
 
 def pair_bounds(formation: Formation, radius, own: PairMap | None = None
@@ -380,3 +386,25 @@ def build_certificate(formation: Formation, method: str, radius, v_bound, *,
         pairs=pair_bounds(formation, radius, pairs),
         data={**data, "formation": formation.to_dict()},
     )
+
+
+def require_separation(cert: Certificate) -> None:
+    """Refuse a formation whose certified pairs may touch.
+
+    Raises
+    ------
+    InfeasibleError
+        Naming the pair with the smallest certified ``min_distance_m`` when it is
+        negative (contact cannot be excluded), with the numbers and how many pairs.
+    """
+    touching = [p for p in cert.closest_pairs() if p.min_distance_m < 0]
+    if not touching:
+        return
+    p = touching[0]
+    more = f" ({len(touching) - 1} more pairs too)" if len(touching) > 1 else ""
+    hint = "" if cert.method == "exact" else "; method exact bounds pairs more tightly"
+    raise InfeasibleError(
+        f"formation: robots {p.a!r} and {p.b!r} may touch{more}: certified min distance "
+        f"{p.min_distance_m:.3f} m = nominal {p.nominal_distance_m:.3f} m - deviation "
+        f"bound {p.radius:.3f} m ({cert.method}) - bodies; widen the spacing or lower the "
+        f"disturbance bounds{hint}")

@@ -102,8 +102,9 @@ def difference_l1(formation: Formation, model: ErrorModel, *, step: float = 0.1,
     lower = np.zeros(active.shape)
     upper = np.zeros(active.shape)
     prev_sign = np.zeros(active.shape)
+    gmax = np.abs(g_prev)
     switches: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
-    t, check_every = 0.0, max(1, int(lam[-1] / h))
+    h0, t, next_check = h, 0.0, lam[-1]
     for k in range(1, max_steps + 1):
         X = phi @ X
         g, g2 = C @ X, C2 @ X
@@ -118,10 +119,20 @@ def difference_l1(formation: Formation, model: ErrorModel, *, step: float = 0.1,
             pi, ji = np.nonzero(changed)
             switches.append((t, pi, ji, sgn[pi, ji]))
             prev_sign[pi, ji] = sgn[pi, ji]
-        g_prev, g2_prev, ds_prev = g, g2, C @ (gam @ X)
+        np.maximum(gmax, np.abs(g), out=gmax)
+        g_prev, g2_prev = g, g2
         pn_prev = np.linalg.norm(X, axis=0)
         t += h
-        if k % check_every == 0:
+        if k % 32 == 0 and 2 * h <= 64 * h0:
+            # as in exact: double h while (2h)·(frequency left in the response) stays small
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio = np.where(active & (gmax > 0), m2 / gmax, 0.0)
+            if 2 * h * math.sqrt(float(ratio.max())) <= 0.5 * step:
+                sup_exp *= max(1.0, norm2_bound(phi))
+                phi, gam, h = phi @ phi, gam + phi @ gam, 2 * h
+        ds_prev = C @ (gam @ X)
+        if t >= next_check:
+            next_check = t + max(lam[-1], 0.25 * t)
             vx = np.sqrt(np.maximum(np.einsum("in,ij,jn->n", X, P, X), 0.0))
             tail = 2.0 * lam[-1] * dual[:, None] * vx[None, :]
             weighted = lambda M: (np.where(active, M, 0.0) * K).sum(axis=1)  # noqa: E731
@@ -129,7 +140,7 @@ def difference_l1(formation: Formation, model: ErrorModel, *, step: float = 0.1,
                 upper += tail
                 return {"pairs": pairs, "lower": np.where(active, lower, 0.0),
                         "upper": np.where(active, upper, 0.0), "horizon": t,
-                        "switches": switches, "dt": h}
+                        "switches": switches, "dt": h0}
     return None
 
 
