@@ -22,7 +22,7 @@ __all__ = ["MODES", "Robot", "Formation", "load_formation", "formation_from_mapp
 
 MODES = ("follow", "broadcast")
 _TOP_KEYS = ("mode", "leader_accel_max", "robots")
-_ROBOT_KEYS = ("name", "parent", "offset", "kp", "kd", "disturbance", "body_radius")
+_ROBOT_KEYS = ("name", "parent", "offset", "kp", "kd", "disturbance", "body_radius", "accel_max")
 
 
 def _number(value: Any, where: str, what: str) -> float:
@@ -53,6 +53,9 @@ class Robot:
         Bound ``K_i`` on the disturbance ``‖w_i‖``, m/s².
     body_radius : float
         Radius of the robot's body, m.
+    accel_max : float or None
+        Optional actuator limit on ``‖u_i‖``, m/s²: ``formopt.certify.limits`` refuses a
+        formation whose certified acceleration bound exceeds it. ``None``: unlimited.
     """
 
     name: str
@@ -62,6 +65,7 @@ class Robot:
     kd: float = math.nan
     disturbance: float = 0.0
     body_radius: float = 0.0
+    accel_max: float | None = None
 
     def __post_init__(self) -> None:
         where = f"robot {self.name!r}"
@@ -81,6 +85,11 @@ class Robot:
             if value < 0:
                 raise FormationError(f"{where}: {key} must be >= 0, got {value!r}")
             object.__setattr__(self, key, value)
+        if self.accel_max is not None:
+            value = _number(self.accel_max, where, "accel_max")
+            if value <= 0:
+                raise FormationError(f"{where}: accel_max must be > 0, got {value!r}")
+            object.__setattr__(self, "accel_max", value)
         if self.parent is None:
             if offset != (0.0, 0.0):
                 raise FormationError(
@@ -251,6 +260,8 @@ class Formation:
             if r.parent is not None:
                 d.update(parent=r.parent, offset=list(r.offset), kp=r.kp, kd=r.kd)
             d.update(disturbance=r.disturbance, body_radius=r.body_radius)
+            if r.accel_max is not None:
+                d["accel_max"] = r.accel_max
             robots.append(d)
         return {"mode": self.mode, "leader_accel_max": self.leader_accel_max, "robots": robots}
 

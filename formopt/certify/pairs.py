@@ -33,7 +33,7 @@ from formopt.certify.certificate import Certificate, fail
 from formopt.certify.dynamics import ErrorModel, channel_bounds, signature_trie
 from formopt.formation import Formation
 
-__all__ = ["PAIR_L1_MAX_ROBOTS", "WITNESS_PAIRS", "follower_pairs", "difference_l1",
+__all__ = ["PAIR_L1_MAX_ROBOTS", "WITNESS_PAIRS", "follower_pairs", "difference_l1", "output_l1",
            "pair_witness", "leader_pairs", "exact_pairs", "check_exact_pairs"]
 
 #: Up to this many robots ``exact`` bounds each pair's difference response itself.
@@ -76,13 +76,27 @@ def difference_l1(formation: Formation, model: ErrorModel, *, step: float = 0.1,
         ``max_steps`` (the caller keeps the sum of radii).
     """
     pairs = follower_pairs(formation, model)
-    A, B = model.A, model.B
-    n = formation.n
-    K = model.bounds
     C = np.array([model.C[a] - model.C[b] for a, b, _ in pairs])
-    active = np.zeros((len(pairs), n), dtype=bool)
+    active = np.zeros((len(pairs), formation.n), dtype=bool)
     for p, (_, _, chans) in enumerate(pairs):
         active[p, chans] = True
+    res = output_l1(model, C, active, step=step, tail_rtol=tail_rtol, max_steps=max_steps)
+    if res is not None:
+        res["pairs"] = pairs
+    return res
+
+
+def output_l1(model: ErrorModel, C: np.ndarray, active: np.ndarray, *, step: float = 0.1,
+              tail_rtol: float = 5e-5, max_steps: int = 200_000) -> dict | None:
+    """Proven ``[lower, upper]`` on ``‖c_pᵀ e^{At} b_j‖₁`` for outputs ``C`` and channels.
+
+    Dense: for formations of at most :data:`PAIR_L1_MAX_ROBOTS` robots. ``active[p, j]``
+    marks the (output, channel) pairs to bound (the others come back 0). Returns
+    ``lower``, ``upper``, ``horizon``, ``dt`` and ``switches``, or ``None`` when the
+    tail did not become negligible within ``max_steps``.
+    """
+    A, B = model.A, model.B
+    K = model.bounds
     omega = float(np.abs(np.linalg.eigvals(A)).max())
     h = step / omega
     phi = scipy.linalg.expm(A * h)
@@ -138,7 +152,7 @@ def difference_l1(formation: Formation, model: ErrorModel, *, step: float = 0.1,
             weighted = lambda M: (np.where(active, M, 0.0) * K).sum(axis=1)  # noqa: E731
             if np.all(weighted(tail) <= tail_rtol * weighted(lower)):
                 upper += tail
-                return {"pairs": pairs, "lower": np.where(active, lower, 0.0),
+                return {"lower": np.where(active, lower, 0.0),
                         "upper": np.where(active, upper, 0.0), "horizon": t,
                         "switches": switches, "dt": h0}
     return None
