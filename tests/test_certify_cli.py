@@ -110,3 +110,33 @@ def test_console_entry_point_subprocess():
     res = subprocess.run([sys.executable, "-m", "formopt", "certify", "nope.toml"],
                          capture_output=True, text=True)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_more_robots_than_supported_is_refused_with_the_limit(tmp_path, capsys):
+    from formopt.certify import MAX_ROBOTS
+
+    lines = ['leader_accel_max = 0.5', '[[robots]]', 'name = "r0"']
+    for i in range(1, MAX_ROBOTS + 1):
+        lines += ["[[robots]]", f'name = "r{i}"', 'parent = "r0"', f"offset = [-1.0, {i}.0]",
+                  "kp = 1.0", "kd = 1.0"]
+    p = tmp_path / "big.toml"
+    p.write_text("\n".join(lines))
+    assert main(["certify", str(p), "--method", "paper"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"above the supported {MAX_ROBOTS}" in err
+
+
+def test_heartbeat_reports_long_computations():
+    import io
+    import time
+
+    from formopt.certify.progress import heartbeat
+
+    out = io.StringIO()
+    with heartbeat("work", stream=out, after_s=0.05, every_s=0.05, enabled=True):
+        time.sleep(0.2)
+    assert out.getvalue().startswith("work: 0 s elapsed...")
+    quiet = io.StringIO()
+    with heartbeat("work", stream=quiet, after_s=0.05):  # not a terminal: silent
+        time.sleep(0.1)
+    assert quiet.getvalue() == ""

@@ -42,6 +42,7 @@ from formopt.formation import Formation
 
 __all__ = [
     "METHODS",
+    "MAX_ROBOTS",
     "Method",
     "ACCEL_DEFINITION",
     "ACCEL_ASSUMPTION",
@@ -72,6 +73,11 @@ METHODS: MappingProxyType[str, Method] = MappingProxyType({
 install_checks({name: m.check for name, m in METHODS.items()})
 
 
+#: Largest formation certified (every method; ``pairs`` alone has ``n(n-1)/2`` entries).
+#: Measured on the shared 2-core machine: see docs/theory/certification.md, "Limits".
+MAX_ROBOTS = 500
+
+
 def certify(formation: Formation, method: str = "exact") -> Certificate:
     """Certified uncertainty regions of ``formation`` by ``method``.
 
@@ -84,7 +90,8 @@ def certify(formation: Formation, method: str = "exact") -> Certificate:
     Raises
     ------
     CertificationError
-        Unknown method, or the method cannot certify this formation.
+        Unknown method, more than :data:`MAX_ROBOTS` robots, or the method cannot
+        certify this formation.
     """
     if not isinstance(formation, Formation):
         raise CertificationError(f"certify: expected a Formation, got {type(formation).__name__}")
@@ -92,4 +99,8 @@ def certify(formation: Formation, method: str = "exact") -> Certificate:
         raise CertificationError(
             f"certify: method must be one of {', '.join(METHODS)}, got {method!r}"
         )
+    if formation.n > MAX_ROBOTS:
+        raise CertificationError(
+            f"certify: {formation.n} robots is above the supported {MAX_ROBOTS} "
+            "(docs/theory/certification.md, Limits)")
     return METHODS[method].certify(formation)

@@ -273,7 +273,7 @@ def _l1_core(edges: EdgeForest, group: scipy.sparse.csr_matrix, *, step: float,
         k += 1
         if k % 32 == 0 and 2 * h <= 64 * h0:
             # frequency content left: |g''| / max|g| ~ ω²; double h while (2h)ω stays small
-            with np.errstate(invalid="ignore", divide="ignore"):
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 ratio = np.where(gmax > 0, m2 / gmax, 0.0)
             if 2 * h * math.sqrt(float(ratio.max())) <= _DOUBLE * step:
                 stepper = stepper.doubled()

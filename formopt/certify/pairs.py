@@ -139,7 +139,7 @@ def output_l1(model: ErrorModel, C: np.ndarray, active: np.ndarray, *, step: flo
         t += h
         if k % 32 == 0 and 2 * h <= 64 * h0:
             # as in exact: double h while (2h)·(frequency left in the response) stays small
-            with np.errstate(invalid="ignore", divide="ignore"):
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 ratio = np.where(active & (gmax > 0), m2 / gmax, 0.0)
             if 2 * h * math.sqrt(float(ratio.max())) <= 0.5 * step:
                 sup_exp *= max(1.0, norm2_bound(phi))

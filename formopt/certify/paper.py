@@ -106,6 +106,11 @@ def edge_inputs(formation: Formation, gain_of) -> tuple[np.ndarray, np.ndarray]:
     """Per robot: bound ``U_i`` on its edge input and bound ``B_i`` on its ``v_i``.
 
     ``gain_of(i)`` returns the robot's :class:`EdgeGain`. The leader's ``U`` is 0.
+
+    Raises
+    ------
+    CertificationError
+        When the bounds overflow (they grow geometrically with depth: deep chains).
     """
     n = formation.n
     K = channel_bounds(formation)
@@ -118,6 +123,10 @@ def edge_inputs(formation: Formation, gain_of) -> tuple[np.ndarray, np.ndarray]:
             continue
         U[i] = formation.robots[i].disturbance + Bv[p]
         Bv[i] = formation.robots[i].disturbance + gain_of(i).accel_gain * U[i]
+        if not math.isfinite(Bv[i] * gain_of(i).gain * 10.0 * formation.depth(i)):
+            raise CertificationError(
+                f"paper/lemma: the edge-by-edge bounds overflow at robot "
+                f"{formation.names[i]!r} (depth {formation.depth(i)}); use method exact")
     return U, Bv
 
 

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from formopt.certify import Certificate, certify
+from formopt.certify.progress import heartbeat
 from formopt.commands._io import print_json
 from formopt.formation import load_formation
 
@@ -52,7 +53,8 @@ def format_pairs(cert: Certificate, show: int = 10) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Load the formation, certify it, print a table or the JSON object of DESIGN.md."""
     formation = load_formation(args.formation)
-    cert = certify(formation, method=args.method)
+    with heartbeat(f"formopt certify: {args.method}, {formation.n} robots"):
+        cert = certify(formation, method=args.method)
     if args.json:
         print_json(cert.to_dict())
     else:
