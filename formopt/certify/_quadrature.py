@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["interval_l1", "norm2_bound"]
+__all__ = ["interval_l1", "norm2_bound", "witness_segments"]
 
 
 def interval_l1(a: np.ndarray, b: np.ndarray, ds: np.ndarray, m2: np.ndarray,
@@ -36,3 +36,19 @@ def norm2_bound(M) -> float:
     """``‖M‖₂ ≤ √(‖M‖₁ ‖M‖_∞)``, cheap and rigorous (dense or sparse ``M``)."""
     absm = abs(M)
     return math.sqrt(float(absm.sum(0).max()) * float(absm.sum(1).max()))
+
+
+def witness_segments(switches: list[tuple[float, float]], horizon: float
+                     ) -> list[tuple[float, float, float]]:
+    """Forward-time bang-bang segments ``(t0, t1, sign)`` from a response's sign changes.
+
+    ``switches`` lists ``(t, new sign of Δs)`` along the impulse response; response time
+    ``τ`` is driven by the disturbance at ``horizon - τ`` (convolution), so the segment
+    of the response ``[t_a, t_b]`` is ``[horizon - t_b, horizon - t_a]``.
+    """
+    segs = []
+    for idx, (t0, s) in enumerate(switches):
+        t1 = switches[idx + 1][0] if idx + 1 < len(switches) else horizon
+        segs.append((horizon - t1, horizon - t0, s))
+    segs.sort()
+    return segs

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from formopt.certify._quadrature import interval_l1, norm2_bound
+from formopt.certify._quadrature import interval_l1, norm2_bound, witness_segments
 from formopt.certify.certificate import (
     START_AT_REST,
     Certificate,
@@ -399,13 +399,7 @@ def _witness(formation: Formation, res: dict) -> dict:
             if src < 0 or not lists[src] or bounds[j] == 0:
                 continue
             if src not in cache:
-                sw = lists[src]
-                segs = []
-                for idx, (t0, s) in enumerate(sw):
-                    t1 = sw[idx + 1][0] if idx + 1 < len(sw) else T
-                    segs.append((T - t1, T - t0, s))
-                segs.sort()
-                cache[src] = segs
+                cache[src] = witness_segments(lists[src], T)
             chans.append({"robot": names[j], "bound": float(bounds[j]),
                           "segments": list(cache[src])})
         out[names[i]] = {"direction": [1.0, 0.0], "channels": chans}

@@ -28,7 +28,7 @@ import math
 import numpy as np
 import scipy.linalg
 
-from formopt.certify._quadrature import interval_l1, norm2_bound
+from formopt.certify._quadrature import interval_l1, norm2_bound, witness_segments
 from formopt.certify.certificate import Certificate, fail
 from formopt.certify.dynamics import ErrorModel, channel_bounds, signature_trie
 from formopt.formation import Formation
@@ -179,9 +179,7 @@ def pair_witness(formation: Formation, res: dict, which: list[int]) -> list[dict
         a, b, chans = res["pairs"][p]
         channels = []
         for j in chans:
-            sw = lists.get((p, j), [])
-            segs = sorted((T - (sw[q + 1][0] if q + 1 < len(sw) else T), T - t0, s)
-                          for q, (t0, s) in enumerate(sw))
+            segs = witness_segments(lists.get((p, j), []), T)
             if segs:
                 channels.append({"robot": names[j], "bound": float(K[j]), "segments": segs})
         out.append({"a": names[a], "b": names[b], "direction": [1.0, 0.0],
