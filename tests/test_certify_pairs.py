@@ -127,7 +127,7 @@ def test_require_separation_names_the_pair():
 
     f = load_formation(V5)
     require_separation(certify(f, "exact"))  # exact proves the V separated
-    with pytest.raises(InfeasibleError, match=r"robots 'L1' and 'L2' may touch \(1 more"):
+    with pytest.raises(InfeasibleError, match=r"'L1' and 'L2' may touch \(1 more pair too\)"):
         require_separation(certify(f, "ellipsoid"))
 
 

@@ -401,7 +401,8 @@ def require_separation(cert: Certificate) -> None:
     if not touching:
         return
     p = touching[0]
-    more = f" ({len(touching) - 1} more pairs too)" if len(touching) > 1 else ""
+    others = len(touching) - 1
+    more = f" ({others} more pair{'s' if others > 1 else ''} too)" if others else ""
     hint = "" if cert.method == "exact" else "; method exact bounds pairs more tightly"
     raise InfeasibleError(
         f"formation: robots {p.a!r} and {p.b!r} may touch{more}: certified min distance "
