@@ -84,8 +84,10 @@ def test_falsification_finds_no_excess_on_small_random_trees(mode):
         for m in ("paper", "lemma", "ellipsoid", "exact"):
             assert res[m]["max_dev_ratio"] <= 1.0
             assert res[m]["max_accel_ratio"] <= 1.0
-        # the witness drives exact to its bound: the falsifier is not toothless
+            assert res[m]["max_pair_ratio"] <= 1.0
+        # the witnesses drive exact to its bounds: the falsifier is not toothless
         assert res["exact"]["max_dev_ratio"] > 0.99
+        assert res["exact"]["max_pair_ratio"] > 0.99
 
 
 def test_falsifier_detects_an_unsound_radius():

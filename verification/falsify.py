@@ -10,7 +10,8 @@ of the closed loop), sharing no code with :mod:`formopt.certify`. Disturbances:
 * ``bang-bang``: every channel at its bound, random direction, random switching times;
 * ``random``: random magnitude ≤ bound and direction, piecewise constant.
 
-Every run records ``max_t ‖y_i(t)‖ / radius_i`` and ``max_t ‖u_i(t)‖ / accel_bound_i``
+Every run records ``max_t ‖y_i(t)‖ / radius_i``, ``max_t ‖y_a - y_b‖ / pair radius`` (the
+pairs' own witnesses of ``exact`` too) and ``max_t ‖u_i(t)‖ / accel_bound_i``
 per method; a ratio above 1 is a bug. Run ``python -m verification.falsify``.
 """
 
@@ -70,16 +71,20 @@ class ClosedLoop:
             self._cache[key] = (E[:s, :s], E[:s, s:])
         return self._cache[key]
 
-    def run(self, times: np.ndarray, inputs: np.ndarray, sample_dt: float = 0.02):
+    def run(self, times: np.ndarray, inputs: np.ndarray, sample_dt: float = 0.02,
+            pairs: bool = False):
         """Simulate from perfect formation at rest.
 
         ``inputs[k]`` (shape ``(n+1, 2)``) holds on ``[times[k], times[k+1]]``.
-        Returns the deviations ``y (steps, n, 2)`` and total accelerations ``u``.
+        Returns ``‖y_i‖`` and ``‖u_i‖`` (total acceleration) per sample, ``(steps, n)``
+        each; with ``pairs`` also ``‖y_a - y_b‖`` per sample and pair ``a < b`` (triu
+        order).
         """
         n = self.formation.n
         lead = self.formation.leader_index
+        ia, ib = np.triu_indices(n, 1)
         z = np.zeros((2 * n, 2))
-        ys, us = [], []
+        ys, us, ps = [], [], []
         for k in range(len(times) - 1):
             span = times[k + 1] - times[k]
             if span <= 0:
@@ -91,7 +96,12 @@ class ClosedLoop:
                 acc = self.M[n:] @ z + self.N[n:] @ u
                 us.append(np.linalg.norm(acc, axis=1))
                 z = E @ z + G @ u
-                ys.append(np.linalg.norm(z[:n] - z[lead], axis=1))
+                y = z[:n] - z[lead]
+                ys.append(np.linalg.norm(y, axis=1))
+                if pairs:
+                    ps.append(np.linalg.norm(y[ia] - y[ib], axis=1))
+        if pairs:
+            return np.array(ys), np.array(us), np.array(ps).reshape(len(ys), len(ia))
         return np.array(ys), np.array(us)
 
     def final_deviation(self, times: np.ndarray, inputs: np.ndarray) -> np.ndarray:
@@ -175,10 +185,11 @@ def random_inputs(formation: Formation, rng: np.random.Generator, *, duration: f
 
 def falsify(formation: Formation, rng: np.random.Generator, *, runs: int = 3,
             duration: float = 40.0, methods=METHODS) -> dict:
-    """Largest ``deviation / radius`` and ``accel / accel_bound`` per method, over all runs.
+    """Largest ``deviation / radius``, ``accel / accel_bound`` and pair ``‖y_a - y_b‖ /
+    pair radius`` per method, over all runs.
 
-    Also checks that every witness reaches its ``lower_bound`` (``witness_error``, the
-    largest relative mismatch).
+    Also checks that every witness (robots' and pairs') reaches its ``lower_bound``
+    (``witness_error``, the largest relative mismatch).
     """
     loop = ClosedLoop(formation)
     certs = {m: certify(formation, m) for m in methods}
@@ -186,25 +197,40 @@ def falsify(formation: Formation, rng: np.random.Generator, *, runs: int = 3,
     followers = [i for i in range(formation.n) if formation.parent_indices[i] != -1]
     dev = np.zeros(formation.n)
     acc = np.zeros(formation.n)
+    pair_dev = np.zeros(len(exact.pairs))
     witness_error = 0.0
+    idx = {x: i for i, x in enumerate(formation.names)}
     slow = min(min(formation.robots[i].kd, np.sqrt(formation.robots[i].kp)) for i in followers)
     for i in followers:
         name = formation.names[i]
         times, inputs = witness_inputs(formation, exact, name, rng)
-        y, u = loop.run(times, inputs)
+        y, u, pd = loop.run(times, inputs, pairs=True)
         dev = np.maximum(dev, y.max(axis=0))
         acc = np.maximum(acc, u.max(axis=0))
+        pair_dev = np.maximum(pair_dev, pd.max(axis=0, initial=0.0))
         final = np.linalg.norm(loop.final_deviation(times, inputs)[i])
         lb = exact.lower_bound[i]
+        if lb > 0:
+            witness_error = max(witness_error, abs(final - lb) / lb)
+    for w in exact.data.get("pair_witness", {}).get("pairs", []):
+        times, inputs = pair_witness_inputs(formation, exact, w["a"], w["b"], rng)
+        y, u, pd = loop.run(times, inputs, pairs=True)
+        dev = np.maximum(dev, y.max(axis=0))
+        acc = np.maximum(acc, u.max(axis=0))
+        pair_dev = np.maximum(pair_dev, pd.max(axis=0, initial=0.0))
+        yf = loop.final_deviation(times, inputs)
+        final = float(np.linalg.norm(yf[idx[w["a"]]] - yf[idx[w["b"]]]))
+        lb = next(p.lower_bound for p in exact.pairs if (p.a, p.b) == (w["a"], w["b"]))
         if lb > 0:
             witness_error = max(witness_error, abs(final - lb) / lb)
     for kind in ("bang-bang", "random"):
         for _ in range(runs):
             times, inputs = random_inputs(formation, rng, duration=duration, kind=kind,
                                           switch_s=float(rng.uniform(0.3, 3.0)) / slow)
-            y, u = loop.run(times, inputs)
+            y, u, pd = loop.run(times, inputs, pairs=True)
             dev = np.maximum(dev, y.max(axis=0))
             acc = np.maximum(acc, u.max(axis=0))
+            pair_dev = np.maximum(pair_dev, pd.max(axis=0, initial=0.0))
     out = {"witness_error": witness_error}
     for m, c in certs.items():
         r = np.array(c.radius)
@@ -213,6 +239,9 @@ def falsify(formation: Formation, rng: np.random.Generator, *, runs: int = 3,
             "max_dev_ratio": float(max(dev[i] / r[i] for i in followers if r[i] > 0)),
             # the leader's bound a_max + K_1 is met with equality by construction
             "max_accel_ratio": float(max(acc[i] / a[i] for i in followers)),
+            "max_pair_ratio": float(max((d / p.radius for d, p in zip(pair_dev, c.pairs,
+                                                                      strict=True)
+                                         if p.radius > 0), default=0.0)),
         }
     return out
 
@@ -221,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     """Falsify on random trees (both modes); print the worst ratios; exit 1 on excess."""
     trees = int(argv[0]) if argv else 12
     rng = np.random.default_rng(2026)
-    worst = {m: [0.0, 0.0] for m in METHODS}
+    worst = {m: [0.0, 0.0, 0.0] for m in METHODS}
     worst_witness = 0.0
     for seed in range(trees):
         n = int(rng.integers(2, 7))
@@ -232,13 +261,15 @@ def main(argv: list[str] | None = None) -> int:
             for m in METHODS:
                 worst[m][0] = max(worst[m][0], res[m]["max_dev_ratio"])
                 worst[m][1] = max(worst[m][1], res[m]["max_accel_ratio"])
+                worst[m][2] = max(worst[m][2], res[m]["max_pair_ratio"])
     print(f"{trees} random trees x 2 modes; witness vs lower_bound: max rel. error "
           f"{worst_witness:.1e}")
-    print("| method | max deviation / radius | max accel / accel_bound |")
-    print("|---|---|---|")
+    print("| method | max deviation / radius | max accel / accel_bound | max pair deviation / "
+          "pair radius |")
+    print("|---|---|---|---|")
     for m in METHODS:
-        print(f"| {m} | {worst[m][0]:.6f} | {worst[m][1]:.6f} |")
-    bad = any(v[0] > 1 or v[1] > 1 for v in worst.values()) or worst_witness > 1e-6
+        print(f"| {m} | {worst[m][0]:.6f} | {worst[m][1]:.6f} | {worst[m][2]:.6f} |")
+    bad = any(max(v) > 1 for v in worst.values()) or worst_witness > 1e-6
     print("EXCESS FOUND: a bug" if bad else "no excess found")
     return 1 if bad else 0
 
