@@ -146,3 +146,12 @@ def test_broadcast_and_single_robot_certificates_check():
     for method in METHODS:
         certify(random_tree(6, 8, mode="broadcast"), method).check()
         certify(random_tree(1, 0), method).check()
+
+
+def test_check_against_the_formation_it_certifies():
+    f = random_tree(4, 2, mode="follow")
+    cert = certify(f, "paper")
+    cert.check(f)
+    other = replace(f, leader_accel_max=f.leader_accel_max * 1.01)
+    with pytest.raises(CertificationError, match="another formation"):
+        cert.check(other)

@@ -234,7 +234,7 @@ class Certificate:
         order = sorted(self.pairs, key=lambda p: p.min_distance_m)
         return order if count is None else order[:count]
 
-    def check(self) -> None:
+    def check(self, against: Formation | None = None) -> None:
         """Re-derive every number of the certificate from its data; raise if one differs.
 
         The formation it certifies is rebuilt from ``data["formation"]``; the method's
@@ -243,12 +243,19 @@ class Certificate:
         bounds and witnesses from it. Missing data fails the check. Floating-point
         checks: the exact-arithmetic ones are in ``verification/certify_recheck.py``.
 
+        Parameters
+        ----------
+        against : Formation, optional
+            When given, the certificate must also be for exactly this formation.
+
         Raises
         ------
         CertificationError
             If any field disagrees with its re-derivation or the evidence is missing.
         """
         raw = evidence(self, "formation")
+        if against is not None and against.to_dict() != raw:
+            fail(self, "the certificate is for another formation")
         try:
             formation = formation_from_mapping(raw, "certificate data 'formation'")
         except FormoptError as exc:
