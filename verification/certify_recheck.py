@@ -105,7 +105,12 @@ def _edge_gains(kp: float, kd: float) -> tuple[Decimal, Decimal]:
 
 def recheck_paper(formation: Formation, cert: Certificate) -> list[dict]:
     """Recompute a ``paper`` or ``lemma`` certificate in exact rationals / 40 digits."""
-    decimal.getcontext().prec = 40
+    with decimal.localcontext() as ctx:
+        ctx.prec = 40
+        return _recheck_paper(formation, cert)
+
+
+def _recheck_paper(formation: Formation, cert: Certificate) -> list[dict]:
     parents = formation.parent_indices
     K = [Decimal(r.disturbance) for r in formation.robots]
     lead = formation.leader_index
