@@ -89,9 +89,12 @@ def _edge_gains(kp: float, kd: float) -> tuple[Decimal, Decimal]:
     s = (2 * r + q22) / (2 * b)
     p = -q12 + b * r + a * s
     # the decay ½: Q₀ - ½I must be positive semidefinite (exact 2x2 test)
-    assert q11 - Fraction(1, 2) >= 0 and (q11 - Fraction(1, 2)) * (q22 - Fraction(1, 2)) >= q12**2
+    if not (q11 - Fraction(1, 2) >= 0
+            and (q11 - Fraction(1, 2)) * (q22 - Fraction(1, 2)) >= q12**2):
+        raise ValueError("Q0 - I/2 is not positive semidefinite: the decay 1/2 is wrong")
     tr, det = p + s, p * s - r * r
-    assert p > 0 and det > 0, "P is not positive definite"
+    if not (p > 0 and det > 0):
+        raise ValueError(f"kp={kp}, kd={kd}: the Lyapunov solution P is not positive definite")
     disc = _dec(tr * tr - 4 * det).sqrt()
     lam_max, lam_min = (_dec(tr) + disc) / 2, (_dec(tr) - disc) / 2
     pb = (4 * (_dec(r) ** 2 + _dec(s) ** 2)).sqrt()  # ‖2Pb‖, b = (0, 1)
