@@ -25,7 +25,7 @@ from scipy.linalg import expm
 from formopt.dynamics import FormationLaw
 from formopt.robot import UnicycleParams, linearizing_inputs, point_state, unicycle_derivative
 
-__all__ = ["Reference", "ControlLoop"]
+__all__ = ["Reference", "ControlLoop", "ControlledPlant"]
 
 
 class Reference:
@@ -177,3 +177,69 @@ class ControlLoop:
         k4, s4 = f(S + h * k3, h)
         self.ref.advance(a, h)
         return S + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), s1 | s2 | s3 | s4
+
+
+class ControlledPlant:
+    """A :class:`formopt.dynamics.Plant` whose controller is a :class:`ControlLoop`.
+
+    Besides the plant interface: :meth:`accel` (the acceleration the points get this
+    step), :meth:`reference` (the planner's reference, ``None`` without tracking) and
+    :meth:`error_velocity`. Call :meth:`accel` before :meth:`step` at every step.
+    """
+
+    def __init__(self, law: FormationLaw, robot: UnicycleParams | None, dt_s: float,
+                 points: np.ndarray, tracking: tuple[float, float] | None,
+                 period_steps: int | None) -> None:
+        P0 = np.asarray(points, dtype=float)
+        self.loop = ControlLoop(law, dt_s, P0[law.leader], tracking, period_steps, robot)
+        self._n, self._robot, self.k = law.n, robot, 0
+        self._none = np.zeros(law.n, dtype=bool)
+        if robot is None:
+            self._z = np.concatenate([P0.ravel(), np.zeros(2 * law.n)])
+        else:
+            from formopt.robot import initial_unicycle_state
+
+            self._S = initial_unicycle_state(P0, robot)
+
+    @property
+    def tracked(self) -> bool:
+        """Whether the leader tracks a reference."""
+        return self.loop.tracking is not None
+
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of the controlled points, each (n, 2)."""
+        if self._robot is None:
+            n = self._n
+            return self._z[: 2 * n].reshape(n, 2), self._z[2 * n :].reshape(n, 2)
+        return point_state(self._S, self._robot.offset_m)
+
+    def bodies(self) -> np.ndarray:
+        """Body centres (n, 2)."""
+        return self.points()[0] if self._robot is None else self._S[:, :2]
+
+    def headings(self) -> np.ndarray | None:
+        """Headings (n,) of unicycles, ``None`` for point robots."""
+        return None if self._robot is None else self._S[:, 2]
+
+    def accel(self, P: np.ndarray, V: np.ndarray, a: np.ndarray, w: np.ndarray
+              ) -> np.ndarray:
+        """The acceleration (n, 2) the points get at the current step."""
+        return self.loop.accel(self.k, P, V, a, w)
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The reference's position and velocity, or ``None`` without tracking."""
+        return (self.loop.ref.r, self.loop.ref.v) if self.tracked else None
+
+    def error_velocity(self, V: np.ndarray) -> np.ndarray | None:
+        """``ṙ_1 − ṙ_ref`` with tracking, else ``None``."""
+        return self.loop.error_velocity(V) if self.tracked else None
+
+    def step(self, a: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Advance one step; return actuator saturation (n,)."""
+        if self._robot is None:
+            self._z = self.loop.step_linear(self._z, self.k, a, w)
+            sat = self._none
+        else:
+            self._S, sat = self.loop.step_unicycle(self._S, self.k, a, w)
+        self.k += 1
+        return sat

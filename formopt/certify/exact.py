@@ -29,7 +29,15 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from formopt.certify.certificate import Certificate
+from formopt.certify._quadrature import interval_l1, norm2_bound, witness_segments
+from formopt.certify.certificate import (
+    START_AT_REST,
+    Certificate,
+    Derived,
+    build_certificate,
+    evidence,
+    fail,
+)
 from formopt.certify.dynamics import (
     EdgeForest,
     ErrorModel,
@@ -37,15 +45,15 @@ from formopt.certify.dynamics import (
     signature_trie,
     tree_edges,
 )
+from formopt.certify.pairs import check_exact_pairs, exact_pairs
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
-__all__ = ["certify_exact", "cascade_lyapunov", "l1_norms", "ACCEL_ASSUMPTION"]
+__all__ = ["certify_exact", "check_exact", "cascade_lyapunov", "l1_norms", "edge_l1"]
 
-ACCEL_ASSUMPTION = (
-    "the leader's planned acceleration satisfies ||a_1|| <= leader_accel_max and each "
-    "disturbance satisfies ||w_i(t)|| <= K_i for all t (any measurable signal)"
-)
+_HOW = ("radius = sum_j K_j * (proven upper bound on ||g_ij||_1): sampled exactly "
+        "(matrix exponential), interval quadrature error and the tail past the "
+        "horizon bounded explicitly; floating-point rounding is not bounded")
 _TAIL_RTOL = 5e-5  # tail budget, a twentieth of the default 0.1 % accuracy
 _STEP = 0.1        # h * |largest eigenvalue|: per-interval slack ~ (h w)^3 / 16
 _DENSE_ABOVE = 0.1    # density above which one-step maps are stored dense (many columns)
@@ -117,12 +125,6 @@ def _masked_logsumexp(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return safe + np.log(np.exp(v - safe).sum(axis=0))
 
 
-def _norm2_bound(M) -> float:
-    """``‖M‖₂ ≤ √(‖M‖₁ ‖M‖_∞)``, cheap and rigorous (dense or sparse ``M``)."""
-    absm = abs(M)
-    return math.sqrt(float(absm.sum(0).max()) * float(absm.sum(1).max()))
-
-
 def _dense(M) -> np.ndarray:
     return M.toarray() if scipy.sparse.issparse(M) else np.asarray(M)
 
@@ -164,10 +166,10 @@ class _Stepper:
         gam = np.linalg.solve(A, phi - np.eye(len(A))) * mask
         d = dense_above
         return cls(_compact(phi, d), _compact(gam, d), _compact(rows, d),
-                   _compact(rows @ A @ A, d), h, math.exp(_norm2_bound(A) * h), d)
+                   _compact(rows @ A @ A, d), h, math.exp(norm2_bound(A) * h), d)
 
     def doubled(self) -> _Stepper:
-        sup = self.sup_exp * max(1.0, _norm2_bound(self.phi))
+        sup = self.sup_exp * max(1.0, norm2_bound(self.phi))
         d = self.dense_above
         return _Stepper(_compact(self.phi @ self.phi, d),
                         _compact(self.gam + self.phi @ self.gam, d),
@@ -256,17 +258,9 @@ def _l1_core(edges: EdgeForest, group: scipy.sparse.csr_matrix, *, step: float,
         # sup|g''| <= max of the endpoint values + h²/8 sup|g⁗| (interpolation error)
         m2 = (np.maximum(np.abs(g2_prev), np.abs(g2))
               + (h * h / 8.0 * stepper.sup_exp) * a4 * pn_prev)
-        a, b = g_prev, g
-        same = a * b > 0
-        absa, absb = np.abs(a), np.abs(b)
-        denom = absa + absb
-        with np.errstate(invalid="ignore", divide="ignore"):
-            lin = np.where(same, 0.5 * h * denom,
-                           np.where(denom > 0, 0.5 * h * (a * a + b * b) / denom, 0.0))
-        certified = same & (np.minimum(absa, absb) > h * h * m2 / 8.0)
-        ads = np.abs(ds_prev)
+        ads, up = interval_l1(g_prev, g, ds_prev, m2, h)
         lower += ads
-        upper += np.where(certified, ads, np.maximum(ads, lin + h**3 * m2 / 12.0))
+        upper += up
         sgn = np.sign(ds_prev[:ny])
         changed = (sgn != 0) & (sgn != prev_sign)
         if changed.any():
@@ -279,7 +273,7 @@ def _l1_core(edges: EdgeForest, group: scipy.sparse.csr_matrix, *, step: float,
         k += 1
         if k % 32 == 0 and 2 * h <= 64 * h0:
             # frequency content left: |g''| / max|g| ~ ω²; double h while (2h)ω stays small
-            with np.errstate(invalid="ignore", divide="ignore"):
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 ratio = np.where(gmax > 0, m2 / gmax, 0.0)
             if 2 * h * math.sqrt(float(ratio.max())) <= _DOUBLE * step:
                 stepper = stepper.doubled()
@@ -405,13 +399,7 @@ def _witness(formation: Formation, res: dict) -> dict:
             if src < 0 or not lists[src] or bounds[j] == 0:
                 continue
             if src not in cache:
-                sw = lists[src]
-                segs = []
-                for idx, (t0, s) in enumerate(sw):
-                    t1 = sw[idx + 1][0] if idx + 1 < len(sw) else T
-                    segs.append((T - t1, T - t0, s))
-                segs.sort()
-                cache[src] = segs
+                cache[src] = witness_segments(lists[src], T)
             chans.append({"robot": names[j], "bound": float(bounds[j]),
                           "segments": list(cache[src])})
         out[names[i]] = {"direction": [1.0, 0.0], "channels": chans}
@@ -428,12 +416,9 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
     model = error_model(formation)
     n, f = formation.n, model.followers
     K = model.bounds
-    leader = formation.leader_index
-    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
     radius = np.zeros(n)
     lower = np.zeros(n)
-    accel = np.zeros(n)
-    accel[leader] = formation.leader_accel_max + formation.robots[leader].disturbance
+    v_bound = np.zeros(n)
     data: dict = {"channel_bounds": dict(zip(formation.names, K.tolist(), strict=True))}
     if f:
         step = _STEP
@@ -451,34 +436,85 @@ def certify_exact(formation: Formation, *, rtol: float = 1e-3,
         radius[list(f)] = up_y
         lower[list(f)] = lo_y
         fi = list(f)
-        accel[fi] = res["upper"][m:] @ K + K[fi] + a_ff
-        l1 = {}
+        v_bound[fi] = res["upper"][m:] @ K + K[fi]
         names = formation.names
-        lo_l, up_l = res["lower"][:m].tolist(), res["upper"][:m].tolist()
-        for a, i in enumerate(f):
-            l1[names[i]] = {names[j]: [lo_l[a][j], up_l[a][j]]
-                            for j in range(n) if up_l[a][j] > 0 or lo_l[a][j] > 0}
+        tables = []
+        for rows in (slice(0, m), slice(m, 2 * m)):
+            lo_l, up_l = res["lower"][rows].tolist(), res["upper"][rows].tolist()
+            tables.append({names[i]: {names[j]: [lo_l[a][j], up_l[a][j]]
+                                      for j in range(n) if up_l[a][j] > 0 or lo_l[a][j] > 0}
+                           for a, i in enumerate(f)})
         data.update(
             dt_s=res["dt"], horizon_s=res["horizon"], rtol=rtol,
             shared_responses=bool(res["shared"]), responses=int(res["responses"]),
-            l1_bounds=l1, witness=_witness(formation, res),
+            l1_bounds=tables[0], accel_l1_bounds=tables[1], witness=_witness(formation, res),
         )
-    offsets = formation.offsets_from_leader()
-    return Certificate(
-        method="exact",
-        mode=formation.mode,
-        names=formation.names,
-        radius=tuple(radius.tolist()),
-        lower_bound=tuple(lower.tolist()),
-        accel_bound=tuple(accel.tolist()),
-        offset_from_leader=tuple(map(tuple, offsets.tolist())),
-        body_radius=tuple(formation.body_radii().tolist()),
-        assumptions=(
-            "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0)",
-            ACCEL_ASSUMPTION,
-            "radius = sum_j K_j * (proven upper bound on ||g_ij||_1): sampled exactly "
-            "(matrix exponential), interval quadrature error and the tail past the "
-            "horizon bounded explicitly; floating-point rounding is not bounded",
-        ),
-        data=data,
-    )
+    pairs, pair_data = exact_pairs(formation, model, radius, lower, rtol=rtol)
+    return build_certificate(formation, "exact", radius, v_bound, assumptions=(START_AT_REST, _HOW),
+                             data={**data, **pair_data}, lower_bound=lower, pairs=pairs)
+
+
+def edge_l1(kp: float, kd: float) -> float:
+    """``‖g‖₁`` of ``g = L⁻¹[1/(s² + kd s + kp)]``: ``1/kp`` unless underdamped, else
+    ``coth(πζ/(2√(1-ζ²)))/kp`` (``g`` alternates with a fixed decay per half period)."""
+    zeta = kd / (2 * math.sqrt(kp))
+    if zeta >= 1:
+        return 1.0 / kp
+    return 1.0 / math.tanh(math.pi * zeta / (2 * math.sqrt(1 - zeta**2))) / kp
+
+
+def check_exact(cert: Certificate, formation: Formation) -> Derived:
+    """Re-derive an ``exact`` certificate's radii, witnesses and acceleration bounds.
+
+    Every (follower, channel reaching it with ``K_j > 0``) needs ``[lower, upper]`` L1
+    bounds of its ``y`` and ``v`` responses, ``lower <= upper`` within ``rtol``; radius,
+    lower bound and ``‖v‖`` bound are their ``K_j``-weighted sums. The L1 bounds
+    themselves are re-integrated independently in ``verification/certify_recheck.py``.
+    """
+    model = error_model(formation)
+    K, n = model.bounds, formation.n
+    names = formation.names
+    stored = evidence(cert, "channel_bounds")
+    if [stored.get(x) for x in names] != K.tolist():
+        fail(cert, "channel_bounds differ from the formation's")
+    radius, lower, v_bound = np.zeros(n), np.zeros(n), K.copy()
+    if model.followers:
+        rtol = float(evidence(cert, "rtol", float))
+        tables = (evidence(cert, "l1_bounds"), evidence(cert, "accel_l1_bounds"))
+        lead = formation.leader_index
+        for i in model.followers:
+            reach = set(formation.path_to_leader(i)) | {lead}
+            for what, table in zip(("y", "v"), tables, strict=True):
+                per = table.get(names[i], {})
+                if not isinstance(per, dict) or not set(per) <= {names[j] for j in reach}:
+                    fail(cert, f"robot {names[i]!r}: {what} L1 bounds name a channel that "
+                         "does not reach it")
+                lo = up = 0.0
+                for j in sorted(reach):
+                    bounds = per.get(names[j])
+                    if bounds is None:
+                        if K[j] > 0:
+                            fail(cert, f"robot {names[i]!r}: no {what} L1 bound for "
+                                 f"channel {names[j]!r}")
+                        continue
+                    if not (0 <= bounds[0] <= bounds[1]):
+                        fail(cert, f"robot {names[i]!r}: {what} L1 bounds {bounds} of "
+                             f"channel {names[j]!r} are not 0 <= lower <= upper")
+                    lo += K[j] * bounds[0]
+                    up += K[j] * bounds[1]
+                own = per.get(names[i])
+                if what == "y" and own is not None:
+                    # channel i drives edge i alone: 1/(s² + kd s + kp), a closed form
+                    true = edge_l1(formation.robots[i].kp, formation.robots[i].kd)
+                    if not own[0] * (1 - 1e-9) <= true <= own[1] * (1 + 1e-9):
+                        fail(cert, f"robot {names[i]!r}: L1 bounds {own} of its own channel "
+                             f"miss the closed form {true!r} for its gains")
+                if up - lo > rtol * lo + 1e-300 and what == "y":
+                    fail(cert, f"robot {names[i]!r}: gap {up - lo:.3g} exceeds rtol {rtol}")
+                if what == "y":
+                    radius[i], lower[i] = up, lo
+                else:
+                    v_bound[i] += up
+    pairs = check_exact_pairs(cert, formation, model, radius, lower,
+                              cert.data.get("l1_bounds", {}))
+    return Derived(radius, v_bound, lower, (START_AT_REST, _HOW), pairs)

@@ -31,7 +31,7 @@ import math
 import numpy as np
 import scipy.linalg
 
-from formopt.certify.certificate import Certificate
+from formopt.certify.certificate import Certificate, pair_bounds
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
@@ -242,6 +242,7 @@ def certify_sampled(formation: Formation, period_s: float,
         accel_bound=tuple(accel.tolist()),
         offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
         body_radius=tuple(formation.body_radii().tolist()),
+        pairs=pair_bounds(formation, b["upper"]),  # at most the sum of the two radii
         assumptions=(
             "the formation starts in perfect formation at rest",
             f"every feedback is computed every {period_s:g} s from the sampled state and "

@@ -25,7 +25,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from formopt.certify.certificate import Certificate
+from formopt.certify.certificate import Certificate, pair_bounds
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation, Robot
 
@@ -245,6 +245,7 @@ def certify_tracked(formation: Formation, method: str, tracking: TrackingBounds
         radius=tuple(radius), lower_bound=tuple(lower), accel_bound=tuple(accel),
         offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
         body_radius=tuple(formation.body_radii().tolist()),
+        pairs=pair_bounds(formation, radius),  # ŷ_a − ŷ_b: at most the sum of the radii
         assumptions=(
             f"the leader tracks a reference integrated exactly with the planner's "
             f"acceleration, u_1 = a - kp_1 (r_1 - r_ref) - kd_1 (dr_1 - dr_ref) + w_1 "
