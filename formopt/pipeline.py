@@ -159,7 +159,7 @@ def _certify(f: Formation, method: str, tracking: Any, period_s: float | None) -
     """The paper's certificate, or the tracked / sampled-data one when asked for."""
     from formopt.certify import certify
     from formopt.certify.sampled import certify_sampled
-    from formopt.certify.tracking import certify_tracked
+    from formopt.leader import certify_tracked
 
     if period_s is not None:
         if method != "exact":

@@ -7,11 +7,12 @@ import pytest
 
 from formopt.certify import certify
 from formopt.certify.sampled import certify_sampled, sampled_bounds, sampled_model
-from formopt.certify.tracking import certify_tracked, tracking_bounds
+from formopt.certify.tracking import tracking_bounds
 from formopt.control import ControlLoop
 from formopt.dynamics import FormationLaw
 from formopt.exceptions import CertificationError, InfeasibleError, ScenarioError
 from formopt.formation import Formation, Robot
+from formopt.leader import certify_tracked
 from formopt.simulate import simulate
 
 

@@ -13,7 +13,6 @@ from formopt.certify import certify
 from formopt.certify.tracking import (
     DEFAULT_LEADER_KD,
     DEFAULT_LEADER_KP,
-    certify_tracked,
     edge_l1,
     leader_tracking,
     tracking_bounds,
@@ -23,6 +22,7 @@ from formopt.dynamics import FormationLaw
 from formopt.exceptions import FormationError
 from formopt.formation import Formation, Robot, formation_from_mapping
 from formopt.grid import OccupancyGrid
+from formopt.leader import certify_tracked
 from formopt.scenario import scenario_from_mapping
 from formopt.simulate import prepare, simulate
 

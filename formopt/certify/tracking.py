@@ -21,17 +21,14 @@ under-damped. The 2-D bound equals the scalar one (the response is ``g·I₂``; 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
-from formopt.certify.certificate import Certificate, pair_bounds
 from formopt.exceptions import CertificationError
-from formopt.formation import Formation, Robot
+from formopt.formation import Formation
 
 __all__ = ["DEFAULT_LEADER_KP", "DEFAULT_LEADER_KD", "TrackingBounds", "edge_l1",
-           "tracking_bounds", "leader_gains", "leader_tracking", "reference_formation",
-           "certify_tracked"]
+           "tracking_bounds", "leader_gains", "leader_tracking"]
 
 #: Default tracking gains of a disturbed leader whose formation entry sets none:
 #: critically damped at ω = 2 rad/s (ρ₁ = K₁/4, acceleration gain 1 + 1 + 2e⁻²).
@@ -178,79 +175,3 @@ def leader_tracking(formation: Formation, disturbed: bool) -> TrackingBounds | N
     if not disturbed or K == 0:
         return None
     return tracking_bounds(*leader_gains(formation), K)
-
-
-def _reference_name(formation: Formation) -> str:
-    k, names = 0, set(formation.names)
-    while f"reference{k}" in names:
-        k += 1
-    return f"reference{k}"
-
-
-def reference_formation(formation: Formation, tracking: TrackingBounds) -> Formation:
-    """The formation with the reference as its root and the leader as a tracking edge.
-
-    The leader's law ``u_1 = a − kp_1 e_1 − kd_1 ė_1 + w_1`` is that of a broadcast-mode
-    follower of the reference (offset 0): so in ``broadcast`` mode this tree *is* the
-    closed loop, and in ``follow`` mode it is the closed loop without the plan's
-    acceleration entering the leader's children (:func:`certify_tracked`).
-    """
-    ref = _reference_name(formation)
-    robots = []
-    for r in formation.robots:
-        if r.is_leader:
-            r = dataclasses.replace(r, parent=ref, offset=(0.0, 0.0), kp=tracking.kp,
-                                    kd=tracking.kd, disturbance=tracking.disturbance)
-        robots.append(r)
-    return Formation(robots=(Robot(name=ref), *robots), mode="broadcast",
-                     leader_accel_max=formation.leader_accel_max)
-
-
-def certify_tracked(formation: Formation, method: str, tracking: TrackingBounds
-                    ) -> Certificate:
-    """Certified regions around the **reference** of a formation whose leader tracks it.
-
-    Robot ``i`` stays within ``radius[i]`` of ``r_ref + D_i``; the leader's radius is its
-    tube radius ρ₁. By linearity the deviation splits over the inputs: the robots'
-    disturbances act through :func:`reference_formation` (the plan's acceleration
-    cancels there), and in ``follow`` mode the plan's acceleration ``‖a‖ ≤ a_max`` also
-    drives the leader's children exactly as in the formation without tracking and
-    without disturbances. Each part is certified by ``method``; the radii (and the
-    witnesses' deviations, reached together by aligning the two worst-case inputs) add.
-    See ``docs/theory/disturbed-leader.md``.
-    """
-    from formopt.certify import certify
-
-    ref = certify(reference_formation(formation, tracking), method)
-    n, ld = formation.n, formation.leader_index
-    radius = list(ref.radius[1:])
-    lower = list(ref.lower_bound[1:])
-    accel = list(ref.accel_bound[1:])
-    data: dict = {"tracking": tracking.to_dict(), "reference_tree": ref.to_dict()["certificate"]}
-    if formation.mode == "follow":
-        quiet = tuple(dataclasses.replace(r, disturbance=0.0) for r in formation.robots)
-        plan = certify(dataclasses.replace(formation, robots=quiet), method)
-        a_max = formation.leader_accel_max
-        for i in range(n):
-            if i == ld:
-                continue  # the leader's a_plan is already in its tracking edge's bound
-            radius[i] += plan.radius[i]
-            lo, pl = lower[i], plan.lower_bound[i]
-            lower[i] = None if lo is None or pl is None else lo + pl
-            # No feed-forward in follow mode: the reference tree's a_max term goes.
-            accel[i] += plan.accel_bound[i] - a_max
-        data["plan_channel"] = plan.to_dict()["certificate"]
-    return Certificate(
-        method=ref.method, mode=formation.mode, names=formation.names,
-        radius=tuple(radius), lower_bound=tuple(lower), accel_bound=tuple(accel),
-        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
-        body_radius=tuple(formation.body_radii().tolist()),
-        pairs=pair_bounds(formation, radius),  # ŷ_a − ŷ_b: at most the sum of the radii
-        assumptions=(
-            f"the leader tracks a reference integrated exactly with the planner's "
-            f"acceleration, u_1 = a - kp_1 (r_1 - r_ref) - kd_1 (dr_1 - dr_ref) + w_1 "
-            f"(kp_1 = {tracking.kp:g}, kd_1 = {tracking.kd:g}); radii are around r_ref + D_i",
-            *ref.assumptions,
-        ),
-        data=data,
-    )
