@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from formopt.exceptions import InfeasibleError
-from formopt.formation import Formation, Robot
+from formopt.formation import Formation
 from formopt.grid import OccupancyGrid
 from formopt.robot import UnicycleParams, inflated_body_radii
 from formopt.scenario import Scenario
@@ -35,6 +35,7 @@ __all__ = [
     "planner_config",
     "required_sensor_range",
     "check_leader_disturbance",
+    "check_certified_limits",
     "prepare",
     "check_feasible",
 ]
@@ -49,13 +50,9 @@ def planning_formation(formation: Formation, robot: UnicycleParams | None) -> Fo
     if robot is None:
         return formation
     grown = inflated_body_radii(formation.body_radii(), robot)
-    robots = tuple(
-        Robot(name=r.name, parent=r.parent, offset=r.offset, kp=r.kp, kd=r.kd,
-              disturbance=r.disturbance, body_radius=float(b))
-        for r, b in zip(formation.robots, grown, strict=True)
-    )
-    return Formation(robots=robots, mode=formation.mode,
-                     leader_accel_max=formation.leader_accel_max)
+    robots = tuple(dataclasses.replace(r, body_radius=float(b))
+                   for r, b in zip(formation.robots, grown, strict=True))
+    return dataclasses.replace(formation, robots=robots)
 
 
 def true_grid(grid: OccupancyGrid) -> OccupancyGrid:
@@ -235,6 +232,31 @@ def _key(scenario: Scenario) -> tuple[Any, ...]:
             scenario.planner)
 
 
+def check_certified_limits(scenario: Scenario, certificate: Any) -> None:
+    """Refuse a run whose certificate cannot exclude robot contact or saturation.
+
+    Robot pairs (:func:`formopt.certify.require_separation`), each robot's optional
+    ``accel_max`` and, for unicycles, the force and torque limits
+    (:mod:`formopt.certify.limits`), all against ``certificate`` of the planning
+    formation, so that the summary's ``robot_collisions`` and ``actuator_violations``
+    are 0 by construction.
+
+    Raises
+    ------
+    InfeasibleError
+        Naming the pair or the robot, with the numbers.
+    """
+    from formopt.certify import require_separation
+    from formopt.certify.limits import require_accel_limits, require_unicycle_limits
+
+    formation = planning_formation(scenario.formation, scenario.robot)
+    require_separation(certificate)
+    require_accel_limits(certificate, formation)
+    if scenario.robot is not None:
+        require_unicycle_limits(certificate, formation, scenario.robot,
+                                scenario.planner.speed_max)
+
+
 def prepare(scenario: Scenario) -> Setup:
     """Compute the leader's maps once and check the scenario can be run as posed.
 
@@ -255,6 +277,7 @@ def prepare(scenario: Scenario) -> Setup:
     truth = true_grid(scenario.grid)
     maps = leader_maps(truth, scenario.formation, scenario.certify_method, None,
                        scenario.robot)
+    check_certified_limits(scenario, maps.certificate)
     flo = maps.flo
     for name, xy in (("start", scenario.start), ("goal", scenario.goal)):
         r, c = scenario.grid.cell_of(np.asarray(xy))

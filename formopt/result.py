@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from formopt.monitors import UR_TOLERANCE_M
+from formopt.monitors import UR_TOLERANCE_M, robot_contacts
 from formopt.scenario import Scenario
 
 __all__ = ["SimulationResult"]
@@ -106,9 +106,13 @@ class SimulationResult:
         ]
         goal = np.asarray(self.scenario.goal)
         ratios = [r for r in dev_ratio if r is not None]
+        # True bodies at their true centres (unicycles: the wheel-axis centre).
+        robot_hits, robot_gap = robot_contacts(self.body_positions, self.body_radius)
         return {
             "reached_goal": bool(self.reached_goal),
             "collisions": int(self.collision_mask.sum()),
+            "robot_collisions": robot_hits,
+            "min_robot_gap_m": robot_gap,
             "min_clearance_m": float(clear.min()),
             "time_to_goal_s": self.time_to_goal_s,
             "ur_violations": int(self.ur_violation_mask.sum()),

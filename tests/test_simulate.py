@@ -191,11 +191,22 @@ def test_unicycle_bodies_stay_clear_with_the_offset_margin():
     assert r.reached_goal and r.headings is not None
 
 
-def test_saturated_unicycle_is_reported():
+def test_unicycle_that_could_saturate_is_refused_at_load():
+    # Actuator limits are certified, not only monitored: a force limit below what the
+    # linearisation may ask for (certified accel and speed bounds) is refused up front.
     sc = pair_scenario("broadcast", "none",
                        robot={"model": "unicycle", "offset_m": 0.05, "force_max": 0.01})
-    r = simulate(dataclasses.replace(sc, duration_s=2.0))
-    assert r.summary()["actuator_violations"] > 0
+    with pytest.raises(InfeasibleError, match=r"may ask for force .* above force_max 0\.01"):
+        simulate(dataclasses.replace(sc, duration_s=2.0))
+
+
+def test_double_integrator_accel_max_below_certified_bound_is_refused():
+    sc = pair_scenario("broadcast", "none")
+    robots = tuple(dataclasses.replace(r, accel_max=1e-3) if r.parent else r
+                   for r in sc.formation.robots)
+    sc = dataclasses.replace(sc, formation=dataclasses.replace(sc.formation, robots=robots))
+    with pytest.raises(InfeasibleError, match=r"above its accel_max 0\.001"):
+        simulate(sc)
 
 
 def test_sensing_run_reveals_cells_and_keeps_maps_consistent():
