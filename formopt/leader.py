@@ -77,12 +77,13 @@ def certify_tracked(formation: Formation, method: str, tracking: TrackingBounds
             # No feed-forward in follow mode: the reference tree's a_max term goes.
             accel[i] += plan.accel_bound[i] - a_max
         data["plan_channel"] = plan.to_dict()["certificate"]
+    own = _pair_parts(formation, ref, plan if formation.mode == "follow" else None)
     return Certificate(
         method=ref.method, mode=formation.mode, names=formation.names,
         radius=tuple(radius), lower_bound=tuple(lower), accel_bound=tuple(accel),
         offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
         body_radius=tuple(formation.body_radii().tolist()),
-        pairs=pair_bounds(formation, radius),  # ŷ_a − ŷ_b: at most the sum of the radii
+        pairs=pair_bounds(formation, radius, own),
         assumptions=(
             f"the leader tracks a reference integrated exactly with the planner's "
             f"acceleration, u_1 = a - kp_1 (r_1 - r_ref) - kd_1 (dr_1 - dr_ref) + w_1 "
@@ -91,3 +92,25 @@ def certify_tracked(formation: Formation, method: str, tracking: TrackingBounds
         ),
         data=data,
     )
+
+
+def _pair_parts(formation: Formation, ref: Certificate, plan: Certificate | None) -> dict:
+    """Each pair's deviation bound: the reference tree's plus (follow) the plan channel's.
+
+    ``(r_a − r_b) − d_ab = ŷ_a − ŷ_b`` splits over the same inputs as the radii; each part
+    is the method's own pair bound (for ``exact`` the ℓ1 norm of the difference
+    response), so the sum bounds the pair, and is never above the sum of the radii.
+    """
+    index = {name: i for i, name in enumerate(formation.names)}
+    parts: dict[tuple[int, int], list] = {}
+    for cert in (ref, plan):
+        if cert is None:
+            continue
+        for p in cert.pairs:
+            if p.a not in index or p.b not in index:
+                continue  # a pair with the virtual reference
+            key = tuple(sorted((index[p.a], index[p.b])))
+            r, lo = parts.get(key, [0.0, 0.0])
+            parts[key] = [r + p.radius, None if lo is None or p.lower_bound is None
+                          else lo + p.lower_bound]
+    return {k: (r, lo) for k, (r, lo) in parts.items()}

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from formopt.exceptions import InfeasibleError
-from formopt.formation import Formation, Robot
+from formopt.formation import Formation
 from formopt.grid import OccupancyGrid
 from formopt.robot import UnicycleParams, inflated_body_radii
 from formopt.scenario import Scenario
@@ -37,6 +37,7 @@ __all__ = [
     "check_leader_disturbance",
     "leader_tracking_of",
     "tube_radius",
+    "check_certified_limits",
     "prepare",
     "check_feasible",
 ]
@@ -51,13 +52,9 @@ def planning_formation(formation: Formation, robot: UnicycleParams | None) -> Fo
     if robot is None:
         return formation
     grown = inflated_body_radii(formation.body_radii(), robot)
-    robots = tuple(
-        Robot(name=r.name, parent=r.parent, offset=r.offset, kp=r.kp, kd=r.kd,
-              disturbance=r.disturbance, body_radius=float(b))
-        for r, b in zip(formation.robots, grown, strict=True)
-    )
-    return Formation(robots=robots, mode=formation.mode,
-                     leader_accel_max=formation.leader_accel_max)
+    robots = tuple(dataclasses.replace(r, body_radius=float(b))
+                   for r, b in zip(formation.robots, grown, strict=True))
+    return dataclasses.replace(formation, robots=robots)
 
 
 def true_grid(grid: OccupancyGrid) -> OccupancyGrid:
@@ -275,6 +272,47 @@ def _key(scenario: Scenario) -> tuple[Any, ...]:
             leader_tracking_of(scenario) is not None)
 
 
+def check_certified_limits(scenario: Scenario, certificate: Any, tracking: Any = None
+                           ) -> None:
+    """Refuse a run whose certificate cannot exclude robot contact or saturation.
+
+    Robot pairs (:func:`formopt.certify.require_separation`), each robot's optional
+    ``accel_max`` and, for unicycles, the force and torque limits
+    (:mod:`formopt.certify.limits`), all against ``certificate`` of the planning
+    formation, so that the summary's ``robot_collisions`` and ``actuator_violations``
+    are 0 by construction.
+
+    Raises
+    ------
+    InfeasibleError
+        Naming the pair or the robot, with the numbers.
+    """
+    from formopt.certify import require_separation
+    from formopt.certify.limits import require_accel_limits, require_unicycle_limits
+
+    formation = planning_formation(scenario.formation, scenario.robot)
+    require_separation(certificate)
+    require_accel_limits(certificate, formation)
+    if scenario.robot is not None:
+        speed = scenario.planner.speed_max
+        limited = math.isfinite(scenario.robot.force_max) or math.isfinite(
+            scenario.robot.torque_max)
+        if scenario.controller_period_s is not None and limited:
+            raise InfeasibleError(
+                "[controller] period_s: the speed bounds the unicycle force/torque check "
+                "needs are certified for continuous feedback only; expected no "
+                "[controller] period_s, or no force_max/torque_max, for unicycles")
+        if tracking is not None:
+            # The leader moves up to its tube speed faster than the reference; its
+            # children see its tracked acceleration channel (docs/theory/disturbed-leader.md).
+            speed += tracking.speed
+            lead = formation.leader_index
+            robots = list(formation.robots)
+            robots[lead] = dataclasses.replace(robots[lead], disturbance=tracking.accel)
+            formation = dataclasses.replace(formation, robots=tuple(robots))
+        require_unicycle_limits(certificate, formation, scenario.robot, speed)
+
+
 def prepare(scenario: Scenario) -> Setup:
     """Compute the leader's maps once and check the scenario can be run as posed.
 
@@ -296,6 +334,7 @@ def prepare(scenario: Scenario) -> Setup:
     maps = leader_maps(truth, scenario.formation, scenario.certify_method, None,
                        scenario.robot, tracking=tracking,
                        period_s=scenario.controller_period_s)
+    check_certified_limits(scenario, maps.certificate, tracking)
     flo = maps.flo
     for name, xy in (("start", scenario.start), ("goal", scenario.goal)):
         r, c = scenario.grid.cell_of(np.asarray(xy))

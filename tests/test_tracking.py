@@ -220,3 +220,18 @@ def test_every_method_bounds_the_exact_worst_case_around_the_reference(method, m
     other = certify_tracked(f, method, tb)
     assert other.method == method
     assert np.all(np.asarray(other.radius) >= np.asarray(exact.lower_bound) * (1 - 1e-9))
+
+
+@pytest.mark.parametrize("mode", ["broadcast", "follow"])
+def test_tracked_pairs_are_bounded_by_their_parts(mode):
+    # Each pair's bound is the reference tree's pair bound (+ the plan channel's): never
+    # above the sum of the two radii, and at least the larger witness deviation's gap.
+    f = _pair(mode)
+    tb = leader_tracking(f, disturbed=True)
+    cert = certify_tracked(f, "exact", tb)
+    idx = {name: i for i, name in enumerate(f.names)}
+    assert len(cert.pairs) == 3
+    for p in cert.pairs:
+        ra, rb = cert.radius[idx[p.a]], cert.radius[idx[p.b]]
+        assert p.radius <= ra + rb + 1e-12
+        assert p.lower_bound is not None and p.lower_bound <= p.radius * (1 + 1e-9)

@@ -40,6 +40,7 @@ __all__ = ["SampledModel", "sampled_model", "certify_sampled"]
 _RTOL = 1e-3          # target gap between the lower and the upper bound
 _TAIL_RTOL = 1e-7     # the series is summed until its proven tail is this small
 _MAX_PERIODS = 2_000_000
+_PAIR_ROWS_MAX_ROBOTS = 30  # above, pairs get the sum of the two radii
 
 
 class SampledModel:
@@ -221,8 +222,14 @@ def certify_sampled(formation: Formation, period_s: float,
     and the plan's ``a_max`` where it is applied (the leader; every robot in broadcast).
     """
     model = sampled_model(formation, period_s, tracking)
-    b = sampled_bounds(model)
     n, ld = formation.n, formation.leader_index
+    # Pairs are more outputs of the same loop: (r_a − r_b) − d_ab = ŷ_a − ŷ_b.
+    ia, ib = np.triu_indices(n, 1) if n <= _PAIR_ROWS_MAX_ROBOTS else (np.zeros(0, int),) * 2
+    model.C = np.concatenate([model.C, model.C[ia] - model.C[ib]])
+    b = sampled_bounds(model)
+    own = {(int(a), int(c)): (float(b["upper"][n + k]), float(b["lower"][n + k]))
+           for k, (a, c) in enumerate(zip(ia, ib, strict=True))}
+    b = {k: (v[:n] if k in ("lower", "upper", "theta_worst") else v) for k, v in b.items()}
     a_max = formation.leader_accel_max
     K = np.array([r.disturbance for r in formation.robots], dtype=float)
     ff = np.full(n, a_max if formation.mode == "broadcast" else 0.0)
@@ -242,7 +249,7 @@ def certify_sampled(formation: Formation, period_s: float,
         accel_bound=tuple(accel.tolist()),
         offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
         body_radius=tuple(formation.body_radii().tolist()),
-        pairs=pair_bounds(formation, b["upper"]),  # at most the sum of the two radii
+        pairs=pair_bounds(formation, b["upper"], own),
         assumptions=(
             "the formation starts in perfect formation at rest",
             f"every feedback is computed every {period_s:g} s from the sampled state and "
