@@ -152,3 +152,13 @@ def test_worst_case_in_follow_mode_reaches_the_sampled_bound():
     dev, _ = _witness_run(f, 0.05, dt=0.001, robot=3, periods=200)
     assert np.all(dev <= np.asarray(cert.radius)[None] + 1e-9)
     assert dev[-1, 3] >= 0.99 * cert.lower_bound[3]
+
+
+def test_sampled_unicycles_with_force_limits_are_refused():
+    # The force/torque check needs speed bounds, certified for continuous feedback only.
+    from test_tracking import _scenario
+
+    robot = {"model": "unicycle", "offset_m": 0.02, "force_max": 50.0}
+    sc = _scenario("broadcast", "worst", K1=0.0, controller={"period_s": 0.05}, robot=robot)
+    with pytest.raises(InfeasibleError, match="certified for continuous feedback only"):
+        simulate(sc)
