@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from formopt.certify import certify
 from formopt.certify.certificate import Certificate, pair_bounds
 from formopt.certify.tracking import TrackingBounds
 from formopt.formation import Formation, Robot
 
-__all__ = ["reference_formation", "certify_tracked"]
+__all__ = ["reference_formation", "certify_tracked", "tracked_speed_bounds"]
 
 
 def _reference_name(formation: Formation) -> str:
@@ -114,3 +116,22 @@ def _pair_parts(formation: Formation, ref: Certificate, plan: Certificate | None
             parts[key] = [r + p.radius, None if lo is None or p.lower_bound is None
                           else lo + p.lower_bound]
     return {k: (r, lo) for k, (r, lo) in parts.items()}
+
+
+def tracked_speed_bounds(formation: Formation, tracking: TrackingBounds,
+                         speed_max: float) -> np.ndarray:
+    """Each robot's speed bound with a tracking leader, (n,), m/s.
+
+    ``‖ṙ_i‖ ≤ ‖ṙ_ref‖ + ‖d/dt ŷ_i‖`` with ``‖ṙ_ref‖ ≤ speed_max``; ``d/dt ŷ_i`` splits over
+    the same inputs as the radii (:func:`certify_tracked`), each part bounded by
+    :func:`formopt.certify.limits.deviation_speed_bounds`.
+    """
+    from formopt.certify.limits import deviation_speed_bounds
+
+    out = speed_max + deviation_speed_bounds(reference_formation(formation, tracking))[1:]
+    if formation.mode == "follow":
+        quiet = tuple(dataclasses.replace(r, disturbance=0.0) for r in formation.robots)
+        plan = deviation_speed_bounds(dataclasses.replace(formation, robots=quiet))
+        plan[formation.leader_index] = 0.0  # a_plan is inside the tracking edge
+        out = out + plan
+    return out

@@ -302,15 +302,13 @@ def check_certified_limits(scenario: Scenario, certificate: Any, tracking: Any =
                 "[controller] period_s: the speed bounds the unicycle force/torque check "
                 "needs are certified for continuous feedback only; expected no "
                 "[controller] period_s, or no force_max/torque_max, for unicycles")
+        speeds = None
         if tracking is not None:
-            # The leader moves up to its tube speed faster than the reference; its
-            # children see its tracked acceleration channel (docs/theory/disturbed-leader.md).
-            speed += tracking.speed
-            lead = formation.leader_index
-            robots = list(formation.robots)
-            robots[lead] = dataclasses.replace(robots[lead], disturbance=tracking.accel)
-            formation = dataclasses.replace(formation, robots=tuple(robots))
-        require_unicycle_limits(certificate, formation, scenario.robot, speed)
+            # Speeds around the reference (docs/theory/disturbed-leader.md).
+            from formopt.leader import tracked_speed_bounds
+
+            speeds = tracked_speed_bounds(formation, tracking, speed)
+        require_unicycle_limits(certificate, formation, scenario.robot, speed, speeds)
 
 
 def prepare(scenario: Scenario) -> Setup:

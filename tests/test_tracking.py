@@ -235,3 +235,16 @@ def test_tracked_pairs_are_bounded_by_their_parts(mode):
         ra, rb = cert.radius[idx[p.a]], cert.radius[idx[p.b]]
         assert p.radius <= ra + rb + 1e-12
         assert p.lower_bound is not None and p.lower_bound <= p.radius * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("mode", ["broadcast", "follow"])
+def test_tracked_speed_bounds_hold_in_a_worst_case_run(mode):
+    from formopt.leader import tracked_speed_bounds
+
+    sc = _scenario(mode, "worst", K1=0.05)
+    res = simulate(sc)
+    tb = leader_tracking(sc.formation, disturbed=True)
+    bound = tracked_speed_bounds(sc.formation, tb, sc.planner.speed_max)
+    speed = np.linalg.norm(res.velocities, axis=-1).max(axis=0)
+    assert np.all(speed <= bound + 1e-9)
+    assert bound[0] == pytest.approx(sc.planner.speed_max + tb.speed, rel=2e-3)

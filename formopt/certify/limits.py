@@ -91,7 +91,8 @@ def unicycle_input_bounds(accel_bound, speed_bound, *, offset_m: float, mass: fl
 
 
 def require_unicycle_limits(cert: Certificate, formation: Formation, params,
-                            leader_speed_max: float) -> tuple[np.ndarray, np.ndarray]:
+                            leader_speed_max: float, speed_bounds=None
+                            ) -> tuple[np.ndarray, np.ndarray]:
     """Refuse unicycles whose force or torque limit the linearisation may exceed.
 
     Parameters
@@ -103,6 +104,10 @@ def require_unicycle_limits(cert: Certificate, formation: Formation, params,
     params : formopt.robot.UnicycleParams
     leader_speed_max : float
         Bound on the leader's speed, m/s (the planner's ``speed_max``).
+    speed_bounds : array (n,), optional
+        Each robot's speed bound, m/s, when the caller certified them otherwise (a
+        leader tracking a reference, :mod:`formopt.leader`); replaces
+        ``leader_speed_max + deviation_speed_bounds(formation)``.
 
     Returns
     -------
@@ -114,7 +119,8 @@ def require_unicycle_limits(cert: Certificate, formation: Formation, params,
     InfeasibleError
         Naming the robot and the numbers (needed bound, limit, accel and speed bounds).
     """
-    speed = leader_speed_max + deviation_speed_bounds(formation)
+    speed = (leader_speed_max + deviation_speed_bounds(formation) if speed_bounds is None
+             else np.asarray(speed_bounds, dtype=float))
     force, torque = unicycle_input_bounds(cert.accel_bound, speed, offset_m=params.offset_m,
                                           mass=params.mass, inertia=params.inertia)
     for i, name in enumerate(formation.names):
