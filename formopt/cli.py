@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
+import os
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -24,6 +27,25 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so staged outputs are cleaned up."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
+def _finite_float(text: str) -> float:
+    """argparse type: a finite float (``nan``/``inf`` and overflowing text refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--formation", required=True, metavar="FORMATION.toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default="exact", help="certification method for the regions (default: exact)")
-    p.add_argument("--resolution", type=float, default=None,
+    p.add_argument("--resolution", type=_finite_float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -59,14 +81,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("navfn", help="navigation function to a goal")
     p.add_argument("map", metavar="MAP")
-    p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"))
+    p.add_argument("--goal", nargs=2, type=_finite_float, required=True, metavar=("X", "Y"))
     p.add_argument("--formation", metavar="F.toml",
                    help="plan for the formation's leader in its FLO (default: a point robot)")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default="exact", help="certification method with --formation")
     p.add_argument("--metric", choices=("octile", "euclidean"), default="octile",
                    help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
-    p.add_argument("--resolution", type=float, default=None,
+    p.add_argument("--resolution", type=_finite_float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="nf.npz|nf.png", help="write the NF (npz arrays or figure)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -97,8 +119,31 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``formopt`` console script."""
     args = build_parser().parse_args(argv)
-    # Warnings (e.g. an ignored map yaw) are one plain line, not a source excerpt.
-    warnings.formatwarning = lambda message, *_a, **_k: f"formopt: warning: {message}\n"
+    if getattr(args, "out", None) == "":
+        sys.stderr.write(f"formopt {args.command}: error: --out: expected a path, got ''\n")
+        return 2
+    numeric: list[str] = []
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_printer(numeric)
+        previous = _install_sigterm()
+        try:
+            code = _dispatch(args)
+            code = _flush_stdout(args.command) or code
+        finally:
+            from formopt.commands._io import abort_open_outputs
+
+            abort_open_outputs()  # staged outputs of a failed or interrupted command
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+    if code == 0:
+        # NumPy's floating-point warnings matter only beside a result, never before an
+        # error line (a huge gain overflows on its way to a clear refusal).
+        for line in dict.fromkeys(numeric):
+            sys.stderr.write(line)
+    return code
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         module = importlib.import_module(f"formopt.commands.{args.command}")
         return int(module.run(args) or 0)
@@ -108,14 +153,87 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("formopt: interrupted\n")
         return 130
+    except _Terminated:
+        sys.stderr.write("formopt: terminated\n")
+        return 143
     except BrokenPipeError:
+        _silence_stdout()
         return 0
+    except OSError as exc:
+        if exc.errno is not None and _is_stdout_error():
+            _silence_stdout()
+            sys.stderr.write(f"formopt {args.command}: error: cannot write to standard "
+                             f"output ({exc.strerror})\n")
+            return 2
+        return _internal(args.command, exc)
+    except RecursionError as exc:
+        return _internal(args.command, exc, trace=False)
     except Exception as exc:  # noqa: BLE001 -- an internal error: exit 1, keep the trace.
+        return _internal(args.command, exc)
+
+
+def _internal(command: str, exc: BaseException, trace: bool = True) -> int:
+    if trace:
         import traceback
 
         traceback.print_exc()
-        sys.stderr.write(f"formopt {args.command}: internal error: {_one_line(str(exc))}\n")
-        return 1
+    sys.stderr.write(f"formopt {command}: internal error: {_one_line(str(exc))}\n")
+    return 1
+
+
+def _warning_printer(numeric: list[str]):  # noqa: ANN202 -- warnings.showwarning's type
+    """Warnings are one plain line; NumPy's RuntimeWarnings are held until success."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+        text = f"formopt: warning: {_one_line(str(message))}\n"
+        if issubclass(category, RuntimeWarning):
+            numeric.append(text)
+        else:
+            sys.stderr.write(text)
+
+    return show
+
+
+def _install_sigterm():  # noqa: ANN202
+    """SIGTERM cleans up like Ctrl-C (only possible from the main thread)."""
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (e.g. an embedding application)
+        return None
+
+
+def _is_stdout_error() -> bool:
+    """Whether standard output is broken (full disk, closed pipe): probe by flushing."""
+    try:
+        sys.stdout.flush()
+    except OSError:
+        return True
+    return False
+
+
+def _flush_stdout(command: str) -> int:
+    """Flush stdout now, so a write error (e.g. /dev/full) is an exit 2 line, not noise
+    at interpreter shutdown."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _silence_stdout()
+    except OSError as exc:
+        _silence_stdout()
+        sys.stderr.write(f"formopt {command}: error: cannot write to standard output "
+                         f"({exc.strerror})\n")
+        return 2
+    return 0
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush cannot fail again."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 def _one_line(message: str) -> str:

@@ -18,13 +18,12 @@ With ``--out DIR``: ``DIR/<planner>/`` holds each run's ``trajectory.npz``,
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from formopt.commands._io import output_dir, print_json, record_outputs
+from formopt.commands._io import open_output_dir, print_json, to_json
 
 __all__ = ["run", "compare", "PLANNERS", "VALUE_TOLERANCE"]
 
@@ -120,23 +119,22 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     check_feasible(scenario)
-    if args.out:
-        out = output_dir(args.out, ("compare.json", "compare.png", "values.png"), args.force)
-        for kind in PLANNERS:
-            output_dir(out / kind, run_cmd.FILES, args.force)
+    if args.out is not None:
+        # One locked, staged folder for all planners (committed at the end).
+        out = open_output_dir(args.out, ("compare.json", "compare.png", "values.png",
+                                         *(f"{k}/{n}" for k in PLANNERS for n in run_cmd.FILES)),
+                              args.force)
     results = {kind: simulate(scenario, planner_kind=kind, progress=True) for kind in PLANNERS}
     report = {"scenario": str(args.scenario), **compare(results)}
-    if args.out:
-        written = []
+    if args.out is not None:
         for kind, result in results.items():
             summary = result.summary()
             summary["scenario"] = str(args.scenario)
-            written += run_cmd.write_outputs(out / kind, result, summary, animate=False)
-        cj = out / "compare.json"
-        cj.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-        extra = [cj, *_figures(out, results)]
-        record_outputs(extra)
-        written += extra
+            run_cmd.write_outputs(out.sub(kind), result, summary, animate=False)
+        cj = out.staging / "compare.json"
+        cj.write_text(to_json(report), encoding="utf-8")
+        _figures(out.staging, results)
+        written = out.commit()
     if args.json:
         print_json(report)
     else:

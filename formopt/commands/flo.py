@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from formopt.commands._io import output_path, print_json
+from formopt.commands._io import atomic_output, output_path, print_json
 
 __all__ = ["run"]
 
@@ -33,25 +33,28 @@ def run(args: argparse.Namespace) -> int:
     compute_s = time.perf_counter() - t0
 
     if out is not None:
-        if out.suffix.lower() == ".npz":
-            np.savez_compressed(
-                out,
-                flo=flo.blocked,
-                occupied=grid.occupied,
-                resolution=np.float64(grid.resolution_m),
-                origin=np.asarray(grid.origin_xy, dtype=float),
-            )
-        else:
-            import matplotlib
+        # Written under a temporary name and renamed: never half written, never replacing
+        # a file that appeared meanwhile (without --force).
+        with atomic_output(out, args.force) as tmp:
+            if out.suffix.lower() == ".npz":
+                np.savez_compressed(
+                    tmp,
+                    flo=flo.blocked,
+                    occupied=grid.occupied,
+                    resolution=np.float64(grid.resolution_m),
+                    origin=np.asarray(grid.origin_xy, dtype=float),
+                )
+            else:
+                import matplotlib
 
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
+                matplotlib.use("Agg")
+                import matplotlib.pyplot as plt
 
-            from formopt.plot import plot_flo, save
+                from formopt.plot import plot_flo, save
 
-            fig = plot_flo(grid, flo.blocked)
-            save(fig, out)
-            plt.close(fig)
+                fig = plot_flo(grid, flo.blocked)
+                save(fig, tmp)
+                plt.close(fig)
 
     flo_cells = int(flo.blocked.sum())
     if args.json:

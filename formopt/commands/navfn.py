@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from formopt.commands._io import output_path, print_json
+from formopt.commands._io import atomic_output, output_path, print_json
 from formopt.exceptions import InfeasibleError
 
 __all__ = ["run"]
@@ -54,15 +54,18 @@ def run(args: argparse.Namespace) -> int:
     compute_s = time.perf_counter() - t0
 
     if out is not None:
-        if out.suffix.lower() == ".npz":
-            np.savez_compressed(
-                out,
-                nf=nf.values,
-                resolution=np.float64(grid.resolution_m),
-                origin=np.asarray(grid.origin_xy, dtype=float),
-            )
-        else:
-            _write_png(out, grid, nf, flo_blocked)
+        # Written under a temporary name and renamed: never half written, never replacing
+        # a file that appeared meanwhile (without --force).
+        with atomic_output(out, args.force) as tmp:
+            if out.suffix.lower() == ".npz":
+                np.savez_compressed(
+                    tmp,
+                    nf=nf.values,
+                    resolution=np.float64(grid.resolution_m),
+                    origin=np.asarray(grid.origin_xy, dtype=float),
+                )
+            else:
+                _write_png(tmp, grid, nf, flo_blocked)
 
     reachable = int(np.isfinite(nf.values).sum())
     if args.json:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from formopt.commands._io import output_dir, record_outputs
+from formopt.commands._io import open_output_dir
 
 __all__ = ["run", "FIGURES", "INPUTS", "OUTPUT_NAMES", "render_report"]
 
@@ -46,15 +46,18 @@ def run(args: argparse.Namespace) -> int:
     from formopt.scenario import load_scenario
 
     t0 = time.perf_counter()
-    out = output_dir(args.out, OUTPUT_NAMES, args.force)
+    # Checked, created and locked now; everything is staged and moved in at the end.
+    staged = open_output_dir(args.out, OUTPUT_NAMES, args.force)
+    out = staged.path
     sys.stderr.write("formopt paper: certifying, building FLOs and NFs, simulating 4 runs...\n")
-    inputs = write_inputs(out / "inputs")
+    inputs = write_inputs(staged.staging / "inputs")
     scenario = load_scenario(inputs["scenario"])
     repro = reproduce(scenario, methods=METHODS, progress=sys.stderr.isatty())
-    figures = write_figures(repro, out)
-    report = out / "report.md"
+    figures = write_figures(repro, staged.staging)
+    report = staged.staging / "report.md"
     report.write_text(render_report(repro, out, time.perf_counter() - t0), encoding="utf-8")
-    record_outputs([*inputs.values(), *figures.values(), report])
+    staged.commit()
+    report = out / "report.md"
     for method in METHODS:
         s = repro.methods[method].run.summary()
         print(f"{method:>5} regions: UR radius {max(repro.methods[method].certificate.radius):.4f}"

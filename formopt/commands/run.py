@@ -9,13 +9,12 @@ prints) and the figures ``run.png`` (paper Fig. 7), ``flo_nf_path.png`` (Fig. 8)
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from formopt.commands._io import output_dir, print_json, record_outputs
+from formopt.commands._io import open_output_dir, print_json, record_outputs, to_json
 
 __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
 
@@ -94,7 +93,7 @@ def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool) -> li
     traj = out / "trajectory.npz"
     save_trajectory(traj, result)
     summ = out / "summary.json"
-    summ.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    summ.write_text(to_json(summary), encoding="utf-8")
     paths = [traj, summ, *write_figures(out, result, animate=animate)]
     record_outputs(paths)
     return paths
@@ -129,15 +128,19 @@ def run(args: argparse.Namespace) -> int:
     # Fail on an infeasible scenario before creating any output directory.
     check_feasible(scenario)
     names = FILES + (("run.gif",) if args.animate else ())
-    out = output_dir(args.out, names, args.force) if args.out else None
+    # Checked, created and locked before simulating; outputs are staged and moved in
+    # at the end (commit), so a failed or killed run leaves the folder as it was.
+    out = open_output_dir(args.out, names, args.force) if args.out is not None else None
     result = simulate(scenario, planner_kind=args.planner, progress=True)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
-    written = write_outputs(out, result, summary, animate=args.animate) if out else []
+    if out:
+        write_outputs(out.staging, result, summary, animate=args.animate)
+    written = out.commit() if out else []
     if args.json:
         print_json(summary)
     else:
         print(describe(summary))
         if written:
-            print(f"wrote {len(written)} files to {out}")
+            print(f"wrote {len(written)} files to {out.path}")
     return 0
