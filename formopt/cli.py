@@ -37,6 +37,36 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise _Terminated
 
 
+class _StdoutError(Exception):
+    """Standard output cannot be written (a full disk, /dev/full, an I/O error)."""
+
+
+class _GuardedStdout:
+    """sys.stdout, with write errors (other than a closed pipe) raised as _StdoutError."""
+
+    def __init__(self, stream: object) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)  # type: ignore[attr-defined]
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc.strerror or str(exc)) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()  # type: ignore[attr-defined]
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc.strerror or str(exc)) from None
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._stream, name)
+
+
 def _finite_float(text: str) -> float:
     """argparse type: a finite float (``nan``/``inf`` and overflowing text refused)."""
     try:
@@ -123,13 +153,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"formopt {args.command}: error: --out: expected a path, got ''\n")
         return 2
     numeric: list[str] = []
+    stdout = sys.stdout
     with warnings.catch_warnings():
         warnings.showwarning = _warning_printer(numeric)
         previous = _install_sigterm()
+        sys.stdout = _GuardedStdout(stdout)  # type: ignore[assignment]
         try:
             code = _dispatch(args)
             code = _flush_stdout(args.command) or code
         finally:
+            sys.stdout = stdout
             from formopt.commands._io import abort_open_outputs
 
             abort_open_outputs()  # staged outputs of a failed or interrupted command
@@ -159,13 +192,11 @@ def _dispatch(args: argparse.Namespace) -> int:
     except BrokenPipeError:
         _silence_stdout()
         return 0
-    except OSError as exc:
-        if exc.errno is not None and _is_stdout_error():
-            _silence_stdout()
-            sys.stderr.write(f"formopt {args.command}: error: cannot write to standard "
-                             f"output ({exc.strerror})\n")
-            return 2
-        return _internal(args.command, exc)
+    except _StdoutError as exc:
+        _silence_stdout()
+        sys.stderr.write(f"formopt {args.command}: error: cannot write to standard output "
+                         f"({exc})\n")
+        return 2
     except RecursionError as exc:
         return _internal(args.command, exc, trace=False)
     except Exception as exc:  # noqa: BLE001 -- an internal error: exit 1, keep the trace.
@@ -202,15 +233,6 @@ def _install_sigterm():  # noqa: ANN202
         return None
 
 
-def _is_stdout_error() -> bool:
-    """Whether standard output is broken (full disk, closed pipe): probe by flushing."""
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False
-
-
 def _flush_stdout(command: str) -> int:
     """Flush stdout now, so a write error (e.g. /dev/full) is an exit 2 line, not noise
     at interpreter shutdown."""
@@ -218,10 +240,10 @@ def _flush_stdout(command: str) -> int:
         sys.stdout.flush()
     except BrokenPipeError:
         _silence_stdout()
-    except OSError as exc:
+    except _StdoutError as exc:
         _silence_stdout()
         sys.stderr.write(f"formopt {command}: error: cannot write to standard output "
-                         f"({exc.strerror})\n")
+                         f"({exc})\n")
         return 2
     return 0
 

@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from formopt.exceptions import FormoptError, MapError
+from formopt.exceptions import FormoptError, InfeasibleError, MapError
 from formopt.grid import OccupancyGrid
 
 __all__ = [
@@ -677,6 +677,16 @@ def leader_obstacles(
     if not isinstance(grid, OccupancyGrid):
         raise MapError(f"flo: expected an OccupancyGrid, got {type(grid).__name__}")
     regs = _check_regions(regions)
+    from formopt.limits import MAX_KERNEL_CELLS  # refuse before allocating a kernel
+
+    for i, r in enumerate(regs):
+        side = 2.0 * float(getattr(r, "radius", 0.0)) / grid.resolution_m + 3.0
+        if side * side > MAX_KERNEL_CELLS:
+            raise InfeasibleError(
+                f"flo: expected each robot's region (certified radius + body) to cover at "
+                f"most {MAX_KERNEL_CELLS} cells (docs/limits.md), got robot {i}'s disc of "
+                f"radius {r.radius:g} m on {grid.resolution_m:g} m cells (~{side * side:.3g})"
+            )
     kernels = tuple(r.cell_spans(grid.resolution_m) for r in regs)
     for r, k in zip(regs, kernels, strict=True):
         if not isinstance(k, CellSpans):

@@ -8,6 +8,7 @@ A :class:`Formation` is the validated, frozen form of a formation TOML file
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from formopt import limits
 from formopt.exceptions import FormationError
 
 __all__ = ["MODES", "Robot", "Formation", "load_formation", "formation_from_mapping"]
@@ -23,15 +25,36 @@ __all__ = ["MODES", "Robot", "Formation", "load_formation", "formation_from_mapp
 MODES = ("follow", "broadcast")
 _TOP_KEYS = ("mode", "leader_accel_max", "robots")
 _ROBOT_KEYS = ("name", "parent", "offset", "kp", "kd", "disturbance", "body_radius")
+_NAME = re.compile(limits.NAME_PATTERN)
+# Perfect-formation positions closer than this are the same place (two robots at once).
+_SAME_POSITION_M = 1e-9
 
 
-def _number(value: Any, where: str, what: str) -> float:
-    """Return ``value`` as a finite float or raise naming ``where`` and ``what``."""
+def _show(value: Any) -> str:
+    """A value for a message, short: no file content beyond a few characters."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _name(value: Any) -> str:
+    """A robot name for a message: quoted and escaped (newlines, ANSI codes), short."""
+    return _show(value) if isinstance(value, str) else f"of type {type(value).__name__}"
+
+
+def _number(value: Any, where: str, what: str, bound: float | None = None) -> float:
+    """Return ``value`` as a finite float (``|value| <= bound``) or raise naming it."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise FormationError(f"{where}: {what} must be a number, got {value!r}")
-    out = float(value)
+        raise FormationError(f"{where}: {what} must be a number, got {_show(value)}")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise FormationError(f"{where}: {what} must be finite, got an integer too large "
+                             f"for a float") from None
     if not math.isfinite(out):
         raise FormationError(f"{where}: {what} must be finite, got {value!r}")
+    if bound is not None and abs(out) > bound:
+        raise FormationError(f"{where}: {what} must be at most {bound:g} in magnitude "
+                             f"(docs/limits.md), got {out:g}")
     return out
 
 
@@ -64,20 +87,27 @@ class Robot:
     body_radius: float = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or _NAME.fullmatch(self.name) is None:
+            raise FormationError(
+                f"robot name {_name(self.name)}: expected an identifier "
+                f"{limits.NAME_PATTERN} (letters, digits, _ . -; at most 64 characters)"
+            )
         where = f"robot {self.name!r}"
-        if not isinstance(self.name, str) or not self.name:
-            raise FormationError(f"robot name must be a non-empty string, got {self.name!r}")
         if self.parent is not None and not isinstance(self.parent, str):
-            raise FormationError(f"{where}: parent must be a robot name, got {self.parent!r}")
+            raise FormationError(f"{where}: parent must be a robot name, got "
+                                 f"{_name(self.parent)}")
         if self.parent == self.name:
             raise FormationError(f"{where}: parent is the robot itself (a cycle)")
         off = self.offset
-        if isinstance(off, str) or not hasattr(off, "__len__") or len(off) != 2:
-            raise FormationError(f"{where}: offset must be a 2-vector [x, y], got {off!r}")
-        offset = (_number(off[0], where, "offset[0]"), _number(off[1], where, "offset[1]"))
+        if not isinstance(off, list | tuple | np.ndarray) or len(off) != 2:
+            raise FormationError(f"{where}: offset must be a 2-vector [x, y], got "
+                                 f"{_show(off)}")
+        offset = (_number(off[0], where, "offset[0]", limits.MAX_LENGTH_M),
+                  _number(off[1], where, "offset[1]", limits.MAX_LENGTH_M))
         object.__setattr__(self, "offset", offset)
+        bounds = {"disturbance": limits.MAX_ACCEL, "body_radius": limits.MAX_LENGTH_M}
         for key in ("disturbance", "body_radius"):
-            value = _number(getattr(self, key), where, key)
+            value = _number(getattr(self, key), where, key, bounds[key])
             if value < 0:
                 raise FormationError(f"{where}: {key} must be >= 0, got {value!r}")
             object.__setattr__(self, key, value)
@@ -95,7 +125,17 @@ class Robot:
             value = _number(value, where, key)
             if value <= 0:
                 raise FormationError(f"{where}: {key} must be > 0, got {value!r}")
+            if not limits.MIN_GAIN <= value <= limits.MAX_GAIN:
+                raise FormationError(f"{where}: {key} must be in [{limits.MIN_GAIN:g}, "
+                                     f"{limits.MAX_GAIN:g}] (docs/limits.md), got {value:g}")
             object.__setattr__(self, key, value)
+        zeta = self.kd / (2.0 * math.sqrt(self.kp))
+        if not limits.MIN_DAMPING_RATIO <= zeta <= limits.MAX_DAMPING_RATIO:
+            raise FormationError(
+                f"{where}: expected a damping ratio kd / (2 sqrt(kp)) in "
+                f"[{limits.MIN_DAMPING_RATIO:g}, {limits.MAX_DAMPING_RATIO:g}] "
+                f"(docs/limits.md), got {zeta:.3g} (kp = {self.kp:g}, kd = {self.kd:g})"
+            )
 
     @property
     def is_leader(self) -> bool:
@@ -129,6 +169,9 @@ class Formation:
         object.__setattr__(self, "robots", robots)
         if not robots:
             raise FormationError("formation: expected at least one robot, got none")
+        if len(robots) > limits.MAX_ROBOTS:
+            raise FormationError(f"formation: expected at most {limits.MAX_ROBOTS} robots "
+                                 f"(docs/limits.md), got {len(robots)}")
         for r in robots:
             if not isinstance(r, Robot):
                 raise FormationError(f"formation: robots must be Robot objects, got {r!r}")
@@ -136,7 +179,7 @@ class Formation:
             raise FormationError(
                 f"formation: mode must be 'follow' or 'broadcast', got {self.mode!r}"
             )
-        a_max = _number(self.leader_accel_max, "formation", "leader_accel_max")
+        a_max = _number(self.leader_accel_max, "formation", "leader_accel_max", limits.MAX_ACCEL)
         if a_max <= 0:
             raise FormationError(f"formation: leader_accel_max must be > 0, got {a_max!r}")
         object.__setattr__(self, "leader_accel_max", a_max)
@@ -155,7 +198,7 @@ class Formation:
         parents = []
         for r in robots:
             if r.parent is not None and r.parent not in index:
-                raise FormationError(f"robot {r.name!r}: parent {r.parent!r} is not a robot")
+                raise FormationError(f"robot {r.name!r}: parent {_name(r.parent)} is not a robot")
             parents.append(-1 if r.parent is None else index[r.parent])
         # Walking up from every robot must reach the leader within n steps.
         for i, r in enumerate(robots):
@@ -169,6 +212,20 @@ class Formation:
                     )
         object.__setattr__(self, "_index", index)
         object.__setattr__(self, "_parents", tuple(parents))
+        self._check_distinct_positions()
+
+    def _check_distinct_positions(self) -> None:
+        """Two robots cannot hold the same place in perfect formation."""
+        pos = self.offsets_from_leader()
+        order = np.lexsort((pos[:, 1], pos[:, 0]))
+        for a, b in zip(order[:-1], order[1:], strict=True):
+            if np.abs(pos[a] - pos[b]).max() <= _SAME_POSITION_M:
+                i, j = sorted((int(a), int(b)))
+                raise FormationError(
+                    f"robot {self.robots[j].name!r}: expected a place of its own in the "
+                    f"formation, got the same position as robot {self.robots[i].name!r} "
+                    f"({pos[i][0]:g}, {pos[i][1]:g}) m from the leader"
+                )
 
     # --- structure -------------------------------------------------------------
     @property
@@ -276,13 +333,18 @@ def formation_from_mapping(data: Mapping[str, Any], source: str = "formation") -
         raise FormationError(f"{source}: missing key 'leader_accel_max'")
     raw = data.get("robots")
     if not isinstance(raw, list) or not raw:
-        raise FormationError(f"{source}: expected a non-empty [[robots]] array, got {raw!r}")
+        raise FormationError(f"{source}: expected a non-empty [[robots]] array, got "
+                             f"{_show(raw)}")
+    if len(raw) > limits.MAX_ROBOTS:
+        raise FormationError(f"{source}: expected at most {limits.MAX_ROBOTS} robots "
+                             f"(docs/limits.md), got {len(raw)}")
     robots = []
     for k, entry in enumerate(raw):
         if not isinstance(entry, Mapping):
-            raise FormationError(f"{source}: robots[{k}] must be a table, got {entry!r}")
+            raise FormationError(f"{source}: robots[{k}] must be a table, got {_show(entry)}")
         name = entry.get("name")
-        where = f"robot {name!r}" if isinstance(name, str) else f"{source}: robots[{k}]"
+        where = (f"robot {name!r}" if isinstance(name, str) and _NAME.fullmatch(name)
+                 else f"{source}: robots[{k}]")
         if "name" not in entry:
             raise FormationError(f"{where}: missing key 'name'")
         bad = [key for key in entry if key not in _ROBOT_KEYS]
@@ -318,14 +380,34 @@ def load_formation(path: str | Path) -> Formation:
         If the file is missing, is not valid TOML, or describes an invalid formation.
     """
     path = Path(path)
+    return formation_from_mapping(read_toml(path, FormationError, "formation"),
+                                  source=str(path))
+
+
+def read_toml(path: Path, error: type[Exception], what: str) -> dict[str, Any]:
+    """Parse a TOML file that is a regular file of at most ``limits.MAX_TEXT_BYTES``.
+
+    Errors (missing, a FIFO or device, too large, not UTF-8, not TOML, nested too
+    deep) raise ``error`` with one line naming the file and the position, never the
+    offending text.
+    """
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = limits.read_regular(path, limits.MAX_TEXT_BYTES, f"{what} file")
     except FileNotFoundError:
-        raise FormationError(f"{path}: no such formation file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormationError(f"{path}: cannot read formation file ({exc})") from None
+        raise error(f"{path}: no such {what} file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what} file ({exc.strerror})") from None
+    except ValueError as exc:
+        raise error(f"{path}: {exc}") from None
     try:
-        data = tomllib.loads(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: expected a UTF-8 {what} file, got a byte that is not UTF-8 "
+                    f"at offset {exc.start}") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise FormationError(f"{path}: not valid TOML ({exc})") from None
-    return formation_from_mapping(data, source=str(path))
+        # tomllib's message is "<problem> (at line L, column C)", without the text.
+        raise error(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise error(f"{path}: not valid TOML (nested too deep)") from None

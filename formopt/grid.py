@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from formopt import limits
 from formopt.exceptions import MapError
 
 __all__ = [
@@ -59,17 +60,21 @@ class OccupancyGrid:
         occ = np.array(self.occupied, dtype=bool, copy=True)
         if occ.ndim != 2 or occ.shape[0] < 1 or occ.shape[1] < 1:
             raise MapError(f"grid: expected a 2-D occupancy array, got shape {occ.shape}")
+        if occ.size > limits.MAX_CELLS:
+            raise MapError(f"grid: expected at most {limits.MAX_CELLS} cells (docs/limits.md), "
+                           f"got {occ.shape[0]} x {occ.shape[1]} = {occ.size}")
         h = self.resolution_m
-        if isinstance(h, bool) or not isinstance(h, int | float | np.floating) or not h > 0:
-            raise MapError(f"grid: resolution must be a positive number, got {h!r}")
-        if not np.isfinite(h):
-            raise MapError(f"grid: resolution must be finite, got {h!r}")
+        if isinstance(h, bool) or not isinstance(h, int | float | np.floating | np.integer):
+            raise MapError(f"grid: resolution must be a positive number, got {_show(h)}")
+        h = _positive_resolution(h, "grid")
         try:
-            ox, oy = (float(v) for v in self.origin_xy)
+            ox, oy = (_finite(v) for v in self.origin_xy)
         except (TypeError, ValueError):
-            raise MapError(f"grid: origin must be (x, y), got {self.origin_xy!r}") from None
-        if not (np.isfinite(ox) and np.isfinite(oy)):
-            raise MapError(f"grid: origin must be finite, got {self.origin_xy!r}")
+            raise MapError(f"grid: origin must be (x, y) finite numbers, got "
+                           f"{_show(self.origin_xy)}") from None
+        if max(abs(ox), abs(oy)) > limits.MAX_COORDINATE_M:
+            raise MapError(f"grid: expected origin coordinates within +-{limits.MAX_COORDINATE_M:g}"
+                           f" m (docs/limits.md), got ({ox:g}, {oy:g})")
         if self.unknown is None:
             unk = np.zeros_like(occ)
         else:
@@ -187,12 +192,58 @@ def load_map(path: str | Path, resolution_m: float | None = None) -> OccupancyGr
     )
 
 
+def _show(value: Any) -> str:
+    """A value for a message: numbers as written, anything else by its type only -- a
+    map path may point at a file that is not a map, whose content must not be echoed."""
+    if isinstance(value, bool | int | float | np.number) and len(repr(value)) <= 40:
+        return repr(value)
+    if isinstance(value, int):
+        return "an integer too large for a float"
+    return f"a {type(value).__name__}"
+
+
+def _show_word(value: Any) -> str:
+    """A short word as written (an option such as a mode), anything else by type."""
+    if isinstance(value, str) and len(value) <= 20 and value.isidentifier():
+        return repr(value)
+    return _show(value)
+
+
+def _finite(value: Any) -> float:
+    """``float(value)`` if it is a finite real number; ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError("not a number")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ValueError("too large") from None
+    if not math.isfinite(out):
+        raise ValueError("not finite")
+    return out
+
+
 def _positive_resolution(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MapError(f"{where}: expected a positive number for the resolution, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise MapError(f"{where}: expected a positive finite resolution, got {value!r}")
-    return float(value)
+    try:
+        h = _finite(value)
+    except ValueError:
+        raise MapError(f"{where}: expected a positive finite number for the resolution, got "
+                       f"{_show(value)}") from None
+    if not limits.MIN_RESOLUTION_M <= h <= limits.MAX_RESOLUTION_M:
+        raise MapError(f"{where}: expected a resolution in [{limits.MIN_RESOLUTION_M:g}, "
+                       f"{limits.MAX_RESOLUTION_M:g}] m (docs/limits.md), got {h:g}")
+    return h
+
+
+def _regular(path: Path, max_bytes: int, what: str, where: str) -> None:
+    """Refuse a FIFO, a device, a directory or an oversized file before opening it."""
+    try:
+        limits.check_regular(path, max_bytes, what)
+    except FileNotFoundError:
+        raise MapError(f"{where}: expected an existing file, got none") from None
+    except OSError as exc:
+        raise MapError(f"{where}: expected a readable {what}, got {exc.strerror}") from None
+    except ValueError as exc:
+        raise MapError(f"{where}: {exc}") from None
 
 
 def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
@@ -203,8 +254,19 @@ def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """
     from PIL import Image, UnidentifiedImageError
 
+    where = f"map image {path}"
+    _regular(path, limits.MAX_MAP_BYTES, "image file", where)
     try:
-        with Image.open(path) as img:
+        with warnings.catch_warnings():
+            # Pillow's own bomb check is replaced by formopt's cell limit, checked on
+            # the header before any pixel is decoded.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img_cm = Image.open(path)
+        with img_cm as img:
+            w, h = img.size
+            if w * h > limits.MAX_CELLS:
+                raise MapError(f"{where}: expected at most {limits.MAX_CELLS} pixels "
+                               f"(docs/limits.md), got {w} x {h} = {w * h}")
             img.load()
             im = img
             if im.mode == "P":
@@ -219,9 +281,16 @@ def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
             bands = im.getbands()
             pil_mode = im.mode
     except FileNotFoundError:
-        raise MapError(f"map image {path}: expected an existing file, got none") from None
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
-        raise MapError(f"map image {path}: expected a readable image, got {exc}") from None
+        raise MapError(f"{where}: expected an existing file, got none") from None
+    except Image.DecompressionBombError:
+        raise MapError(f"{where}: expected at most {limits.MAX_CELLS} pixels "
+                       f"(docs/limits.md), got more") from None
+    except UnidentifiedImageError:
+        raise MapError(f"{where}: expected an image Pillow can read, got another kind "
+                       f"of file") from None
+    except (OSError, ValueError, SyntaxError) as exc:
+        raise MapError(f"{where}: expected a readable image, got "
+                       f"{type(exc).__name__}: {str(exc)[:80]}") from None
     if pil_mode.startswith("I;16") or pil_mode == "I":
         full = 65535.0
     elif arr.dtype == np.uint8:
@@ -281,7 +350,7 @@ def _classify(
 def _thresholds(occupied_thresh: Any, free_thresh: Any, where: str) -> tuple[float, float]:
     for name, v in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
-            raise MapError(f"{where}: expected {name} a number in [0, 1], got {v!r}")
+            raise MapError(f"{where}: expected {name} a number in [0, 1], got {_show(v)}")
     if free_thresh > occupied_thresh:
         raise MapError(
             f"{where}: expected free_thresh <= occupied_thresh, got {free_thresh} > "
@@ -314,7 +383,7 @@ def load_image(
     h = _positive_resolution(resolution_m, where)
     occ_t, free_t = _thresholds(occupied_thresh, free_thresh, where)
     if mode not in _MODES:
-        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {mode!r}")
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {_show_word(mode)}")
     shade, opaque = _read_shade(p, mode)
     occ, unk = _classify(
         shade, opaque, mode=mode, negate=bool(negate), occupied_thresh=occ_t, free_thresh=free_t
@@ -323,20 +392,57 @@ def load_image(
     return OccupancyGrid(occ[::-1], h, origin_xy, unk[::-1])
 
 
+def _yaml_loader():  # noqa: ANN202 -- a yaml.SafeLoader subclass, built lazily
+    import yaml
+
+    class NoAliasLoader(yaml.SafeLoader):
+        """A safe loader that refuses aliases: a map YAML needs none, and nested
+        aliases expand a few hundred bytes into gigabytes ("billion laughs")."""
+
+        def compose_node(self, parent, index):  # noqa: ANN001, ANN201
+            if self.check_event(yaml.AliasEvent):
+                mark = self.peek_event().start_mark
+                raise yaml.YAMLError(f"aliases (*name) are not supported, at line "
+                                     f"{mark.line + 1}, column {mark.column + 1}")
+            return super().compose_node(parent, index)
+
+    return NoAliasLoader
+
+
+def _yaml_problem(exc: Exception) -> str:
+    """What is wrong and where, never the offending text itself."""
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None)
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    if problem is None:
+        return str(exc)
+    where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
+    # PyYAML quotes the offending character or token in some problems; keep it short.
+    return f"{problem[:60]}{where}"
+
+
 def _read_yaml(path: Path) -> dict[str, Any]:
     import yaml
 
+    where = f"map {path}"
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = limits.read_regular(path, limits.MAX_TEXT_BYTES, "YAML file")
     except FileNotFoundError:
-        raise MapError(f"map {path}: expected an existing file, got none") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"map {path}: expected a readable UTF-8 YAML file, got {exc}") from None
+        raise MapError(f"{where}: expected an existing file, got none") from None
+    except OSError as exc:
+        raise MapError(f"{where}: expected a readable YAML file, got {exc.strerror}") from None
+    except ValueError as exc:
+        raise MapError(f"{where}: {exc}") from None
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MapError(f"{where}: expected a UTF-8 YAML file, got a byte that is not UTF-8 "
+                       f"at offset {exc.start}") from None
+    try:
+        data = yaml.load(text, Loader=_yaml_loader())  # noqa: S506 -- a SafeLoader
     except yaml.YAMLError as exc:
-        msg = " ".join(str(exc).split())
-        raise MapError(f"map {path}: expected valid YAML, got a syntax error: {msg}") from None
+        raise MapError(f"{where}: expected valid YAML, got {_yaml_problem(exc)}") from None
+    except RecursionError:
+        raise MapError(f"{where}: expected valid YAML, got nesting too deep") from None
     if not isinstance(data, dict):
         raise MapError(
             f"map {path}: expected a YAML mapping with image, resolution, origin..., "
@@ -360,25 +466,28 @@ def load_ros_yaml(path: str | Path) -> OccupancyGrid:
     data = _read_yaml(p)
     for key in ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"):
         if key not in data:
-            raise MapError(f"{where}: expected the key {key!r}, got keys {sorted(data)}")
+            raise MapError(f"{where}: expected the key {key!r} (a ROS map_server YAML), "
+                           f"got a mapping without it")
     image = data["image"]
     if not isinstance(image, str) or not image:
-        raise MapError(f"{where}: expected image to be a file name, got {image!r}")
+        raise MapError(f"{where}: expected image to be a file name, got {_show(image)}")
     h = _positive_resolution(data["resolution"], where)
     origin = data["origin"]
-    if (
-        not isinstance(origin, list | tuple)
-        or len(origin) != 3
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)
-        or not all(math.isfinite(v) for v in origin)
-    ):
-        raise MapError(f"{where}: expected origin [x, y, yaw] (3 finite numbers), got {origin!r}")
+    try:
+        if not isinstance(origin, list | tuple) or len(origin) != 3:
+            raise ValueError("not a 3-vector")
+        origin = [_finite(v) for v in origin]
+    except ValueError:
+        shown = (f"[{', '.join(_show(v) for v in origin)}]"
+                 if isinstance(origin, list) and len(origin) <= 3 else _show(origin))
+        raise MapError(f"{where}: expected origin [x, y, yaw] (3 finite numbers), "
+                       f"got {shown}") from None
     negate = data["negate"]
     if negate not in (0, 1) or isinstance(negate, float):
-        raise MapError(f"{where}: expected negate 0 or 1, got {negate!r}")
+        raise MapError(f"{where}: expected negate 0 or 1, got {_show(negate)}")
     mode = data.get("mode", "trinary")
     if not isinstance(mode, str) or mode.lower() not in _MODES:
-        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {mode!r}")
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {_show_word(mode)}")
     occ_t, free_t = _thresholds(data["occupied_thresh"], data["free_thresh"], where)
     if origin[2] != 0:
         warnings.warn(
@@ -407,33 +516,49 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
     """
     p = Path(path)
     where = f"map {p}"
+    # Errors name the line, never echo it: a mistyped path may point at a secret file.
     try:
-        lines = p.read_text(encoding="ascii").splitlines()
+        raw = limits.read_regular(p, limits.MAX_MAP_BYTES, "Moving AI map file")
     except FileNotFoundError:
         raise MapError(f"{where}: expected an existing file, got none") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"{where}: expected a readable ASCII Moving AI map, got {exc}") from None
+    except OSError as exc:
+        raise MapError(f"{where}: expected a readable Moving AI map, got {exc.strerror}") from None
+    except ValueError as exc:
+        raise MapError(f"{where}: {exc}") from None
+    try:
+        lines = raw.decode("ascii").splitlines()
+    except UnicodeDecodeError as exc:
+        raise MapError(f"{where}: expected an ASCII Moving AI map, got a non-ASCII byte at "
+                       f"offset {exc.start}") from None
     header: dict[str, str] = {}
     i = 0
     while i < len(lines) and lines[i].strip().lower() != "map":
         parts = lines[i].split()
-        if len(parts) != 2:
+        if len(parts) != 2 or parts[0].lower() not in ("type", "height", "width"):
             raise MapError(
-                f"{where}: expected a Moving AI header line 'type|height|width VALUE', "
-                f"got {lines[i][:40]!r} on line {i + 1}"
+                f"{where}: expected a Moving AI header line 'type|height|width VALUE' "
+                f"on line {i + 1}, got another line"
             )
         header[parts[0].lower()] = parts[1]
         i += 1
-    try:
-        rows, cols = int(header["height"]), int(header["width"])
-    except (KeyError, ValueError):
-        raise MapError(
-            f"{where}: expected a Moving AI header with height, width and 'map', got {header}"
-        ) from None
+    dims = {}
+    for key in ("height", "width"):
+        value = header.get(key, "")
+        if not value.isdigit() or not 1 <= int(value) <= limits.MAX_CELLS:
+            raise MapError(f"{where}: expected a Moving AI header with a positive integer "
+                           f"{key} and a 'map' line, got " + ("none" if key not in header
+                                                               else "another value"))
+        dims[key] = int(value)
+    rows, cols = dims["height"], dims["width"]
+    if rows * cols > limits.MAX_CELLS:
+        raise MapError(f"{where}: expected at most {limits.MAX_CELLS} cells (docs/limits.md), "
+                       f"got {rows} x {cols} = {rows * cols}")
+    if i == len(lines):
+        raise MapError(f"{where}: expected a 'map' line after the header, got none")
     body = [ln.rstrip("\r") for ln in lines[i + 1 :]]
     while body and not body[-1]:
         body.pop()
-    if rows < 1 or cols < 1 or len(body) != rows:
+    if len(body) != rows:
         raise MapError(f"{where}: expected {rows} map lines after 'map', got {len(body)}")
     bad = next((k for k, ln in enumerate(body) if len(ln) != cols), None)
     if bad is not None:
@@ -454,15 +579,30 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
 def load_npz(path: str | Path) -> OccupancyGrid:
     """Load a grid saved by :func:`save_npz` (arrays ``occupied``, optional ``unknown``,
     ``resolution``, ``origin``); ``flo --out`` files load too."""
+    import zipfile
+
     p = Path(path)
     where = f"map {p}"
+    _regular(p, limits.MAX_MAP_BYTES, ".npz file", where)
     try:
+        with zipfile.ZipFile(p) as zf:
+            # The sizes the archive declares, before anything is inflated (a zip bomb);
+            # numpy checks each member's true length against its header when reading.
+            inflated = sum(info.file_size for info in zf.infolist())
+        budget = limits.MAX_CELLS * 9 + (1 << 20)  # occupied + unknown + float arrays
+        if inflated > budget:
+            raise MapError(f"{where}: expected at most {budget} bytes of arrays "
+                           f"(docs/limits.md), got {inflated}")
         with np.load(p, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise MapError(f"{where}: expected an existing file, got none") from None
-    except (OSError, ValueError, EOFError) as exc:
-        raise MapError(f"{where}: expected a readable .npz archive, got {exc}") from None
+    except zipfile.BadZipFile:
+        raise MapError(f"{where}: expected a .npz archive (a zip of .npy arrays), got a "
+                       f"truncated or different file") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.LargeZipFile) as exc:
+        raise MapError(f"{where}: expected a readable .npz archive, got "
+                       f"{type(exc).__name__}: {str(exc)[:80]}") from None
     for key in ("occupied", "resolution", "origin"):
         if key not in arrays:
             raise MapError(f"{where}: expected the array {key!r}, got {sorted(arrays)}")
@@ -473,6 +613,9 @@ def load_npz(path: str | Path) -> OccupancyGrid:
         )
     res = arrays["resolution"]
     origin = arrays["origin"]
+    for key, arr in (("resolution", res), ("origin", origin)):
+        if arr.dtype.kind not in "iuf":
+            raise MapError(f"{where}: expected {key!r} real numbers, got dtype {arr.dtype}")
     if res.size != 1 or origin.shape != (2,):
         raise MapError(
             f"{where}: expected a scalar 'resolution' and a 2-vector 'origin', got shapes "
@@ -481,8 +624,8 @@ def load_npz(path: str | Path) -> OccupancyGrid:
     unknown = arrays.get("unknown")
     return OccupancyGrid(
         occ.astype(bool),
-        _positive_resolution(float(res.reshape(())), where),
-        (float(origin[0]), float(origin[1])),
+        _positive_resolution(res.reshape(()).item(), where),
+        (origin[0].item(), origin[1].item()),
         None if unknown is None else unknown.astype(bool),
     )
 

@@ -25,14 +25,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from formopt import limits
 from formopt.exceptions import FormationError, FormoptError, ScenarioError
-from formopt.formation import Formation, formation_from_mapping, load_formation
+from formopt.formation import Formation, formation_from_mapping, load_formation, read_toml
 from formopt.grid import OccupancyGrid
 from formopt.robot import UnicycleParams
 
@@ -61,36 +61,54 @@ _DISTURBANCE_KEYS = ("model", "seed")
 _SENSOR_KEYS = ("range_m",)
 _ROBOT_KEYS = ("model", "offset_m", "mass", "inertia", "force_max", "torque_max", "heading_rad")
 _CERTIFY_KEYS = ("method",)
+# goal_tolerance_m may not exceed this share of the map's diagonal (or the default).
+GOAL_TOLERANCE_MAP_SHARE = 0.1
+GOAL_TOLERANCE_DEFAULT_M = 0.1
 # A control period must be a whole number of simulation steps, up to rounding.
 _PERIOD_RATIO_TOL = 1e-9
 
 
-def _num(value: Any, where: str, *, positive: bool = False) -> float:
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _num(value: Any, where: str, *, positive: bool = False,
+         bound: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(f"{where}: expected a number, got {value!r}")
-    out = float(value)
+        raise ScenarioError(f"{where}: expected a number, got {_show(value)}")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ScenarioError(f"{where}: expected a finite number, got an integer too large "
+                            f"for a float") from None
     if not math.isfinite(out):
         raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
     if positive and out <= 0:
         raise ScenarioError(f"{where}: expected a number > 0, got {value!r}")
+    if bound is not None and abs(out) > bound:
+        raise ScenarioError(f"{where}: expected at most {bound:g} in magnitude "
+                            f"(docs/limits.md), got {out:g}")
     return out
 
 
 def _point(value: Any, where: str) -> tuple[float, float]:
     if not isinstance(value, list | tuple) or len(value) != 2:
         raise ScenarioError(f"{where}: expected a point [x, y], got {value!r}")
-    return (_num(value[0], f"{where}[0]"), _num(value[1], f"{where}[1]"))
+    return (_num(value[0], f"{where}[0]", bound=limits.MAX_COORDINATE_M),
+            _num(value[1], f"{where}[1]", bound=limits.MAX_COORDINATE_M))
 
 
 def _choice(value: Any, where: str, options: tuple[str, ...]) -> str:
     if value not in options:
-        raise ScenarioError(f"{where}: expected one of {', '.join(options)}, got {value!r}")
+        raise ScenarioError(f"{where}: expected one of {', '.join(options)}, got "
+                            f"{_show(value)}")
     return str(value)
 
 
 def _check_keys(table: Any, allowed: tuple[str, ...], where: str) -> Mapping[str, Any]:
     if not isinstance(table, Mapping):
-        raise ScenarioError(f"{where}: expected a table, got {table!r}")
+        raise ScenarioError(f"{where}: expected a table, got {_show(table)}")
     for key in table:
         if key not in allowed:
             raise ScenarioError(
@@ -126,6 +144,20 @@ def _validate_planner(planner: PlannerSettings, formation: Formation) -> None:
         raise ScenarioError(f"[planner]: invalid option ({exc})") from None
 
 
+def _planner_candidates(planner: PlannerSettings) -> int:
+    """Sampled accelerations of the planner's window (PlannerConfig's defaults if unset)."""
+    try:
+        from formopt.planner import PlannerConfig
+    except ImportError:
+        return 1
+    fields = {f.name: f.default for f in dataclasses.fields(PlannerConfig)}
+    opts = dict(planner.options)
+    angles, radii = opts.get("angles", fields.get("angles")), opts.get("radii", fields.get("radii"))
+    if not isinstance(angles, int) or not isinstance(radii, int):
+        return 1
+    return max(1, angles * radii + 1)
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
     """The ``[planner]`` table: what the simulator passes on to ``PlannerConfig``."""
@@ -138,9 +170,14 @@ class PlannerSettings:
 
     def __post_init__(self) -> None:
         _choice(self.kind, "[planner] kind", PLANNER_KINDS)
+        bounds = {"control_period_s": limits.MAX_DURATION_S, "speed_max": limits.MAX_LENGTH_M,
+                  "kp": limits.MAX_GAIN}
         for key in ("control_period_s", "speed_max", "kp"):
             object.__setattr__(self, key, _num(getattr(self, key), f"[planner] {key}",
-                                               positive=True))
+                                               positive=True, bound=bounds[key]))
+        if self.kp < limits.MIN_GAIN:
+            raise ScenarioError(f"[planner] kp: expected at least {limits.MIN_GAIN:g} "
+                                f"(docs/limits.md), got {self.kp:g}")
         object.__setattr__(self, "options", tuple((str(k), v) for k, v in self.options))
 
 
@@ -167,7 +204,7 @@ class SensorSettings:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "range_m", _num(self.range_m, "[sensor] range_m",
-                                                 positive=True))
+                                                 positive=True, bound=limits.MAX_LENGTH_M))
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,10 +269,13 @@ class Scenario:
         object.__setattr__(self, "start", _point(self.start, "start"))
         object.__setattr__(self, "goal", _point(self.goal, "goal"))
         object.__setattr__(self, "duration_s", _num(self.duration_s, "duration_s",
-                                                    positive=True))
-        object.__setattr__(self, "dt_s", _num(self.dt_s, "dt_s", positive=True))
+                                                    positive=True,
+                                                    bound=limits.MAX_DURATION_S))
+        object.__setattr__(self, "dt_s", _num(self.dt_s, "dt_s", positive=True,
+                                              bound=limits.MAX_DURATION_S))
         object.__setattr__(self, "goal_tolerance_m", _num(self.goal_tolerance_m,
                                                           "goal_tolerance_m", positive=True))
+        self._check_sizes()
         _choice(self.certify_method, "[certify] method", CERTIFY_METHODS)
         ratio = self.planner.control_period_s / self.dt_s
         if ratio < 1 - _PERIOD_RATIO_TOL or abs(ratio - round(ratio)) > _PERIOD_RATIO_TOL * ratio:
@@ -255,6 +295,55 @@ class Scenario:
                     f"{name}: expected a point inside the map [{x0:g}, {x1:g}] x "
                     f"[{y0:g}, {y1:g}], got {list(xy)}"
                 )
+
+    def _check_sizes(self) -> None:
+        """Refuse, before any allocation, runs beyond docs/limits.md; and a goal
+        tolerance that would count the goal as reached without moving."""
+        steps = math.ceil(self.duration_s / self.dt_s)
+        if steps > limits.MAX_STEPS:
+            raise ScenarioError(
+                f"dt_s: expected at most {limits.MAX_STEPS} simulation steps "
+                f"(duration_s / dt_s, docs/limits.md), got {self.duration_s:g} / "
+                f"{self.dt_s:g} = {steps}"
+            )
+        n = self.formation.n
+        if steps * n > limits.MAX_ROBOT_STEPS:
+            raise ScenarioError(
+                f"duration_s: expected at most {limits.MAX_ROBOT_STEPS} robot-steps "
+                f"(steps x robots, docs/limits.md), got {steps} x {n} = {steps * n}"
+            )
+        h = self.grid.resolution_m
+        if self.sensor is not None:
+            samples = 6 * math.pi * (self.sensor.range_m / h) ** 2
+            if samples > limits.MAX_SENSOR_SAMPLES:
+                raise ScenarioError(
+                    f"[sensor] range_m: expected at most {limits.MAX_SENSOR_SAMPLES} samples per "
+                    f"scan (~6 pi (range / cell)^2, docs/limits.md), got {samples:.3g} for "
+                    f"{self.sensor.range_m:g} m on {h:g} m cells"
+                )
+        v, a = self.planner.speed_max, self.formation.leader_accel_max
+        pieces = v * (v + a * self.planner.control_period_s) / (2 * a) / (0.9 * h)
+        candidates = _planner_candidates(self.planner)
+        if candidates * pieces > limits.MAX_PATH_SAMPLES:
+            raise ScenarioError(
+                f"[planner] speed_max: expected at most {limits.MAX_PATH_SAMPLES} braking-path "
+                f"samples per control step (candidates x braking distance / cell, "
+                f"docs/limits.md), got {candidates} x {pieces:.3g} for speed_max {v:g} m/s, "
+                f"leader_accel_max {a:g} m/s², {h:g} m cells"
+            )
+        x0, x1, y0, y1 = self.grid.extent
+        cap = max(GOAL_TOLERANCE_DEFAULT_M, GOAL_TOLERANCE_MAP_SHARE * math.hypot(x1 - x0, y1 - y0))
+        if self.goal_tolerance_m > cap:
+            raise ScenarioError(
+                f"goal_tolerance_m: expected at most {cap:g} m ({GOAL_TOLERANCE_MAP_SHARE:g} "
+                f"of the map's diagonal, docs/limits.md), got {self.goal_tolerance_m:g}"
+            )
+        gap = math.dist(self.start, self.goal)
+        if self.goal_tolerance_m >= gap > 0:
+            raise ScenarioError(
+                f"goal_tolerance_m: expected less than the start-goal distance {gap:g} m "
+                f"(the goal would count as reached at the start), got {self.goal_tolerance_m:g}"
+            )
 
     @property
     def steps_per_control(self) -> int:
@@ -391,16 +480,7 @@ def load_scenario(path: str | Path) -> Scenario:
         :class:`ScenarioError` naming the formation).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read scenario file ({exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, ScenarioError, "scenario")
     try:
         return scenario_from_mapping(data, path.resolve().parent, source=path)
     except FormoptError as exc:

@@ -66,7 +66,9 @@ def _cascade(edges: EdgeForest):
         p = scipy.linalg.solve_continuous_lyapunov((a + mu * np.eye(2)).T, -np.eye(2))
         P[q] = 0.5 * (p + p.T)
         if np.linalg.eigvalsh(P[q])[0] <= 0:
-            raise CertificationError("exact: edge Lyapunov equation has no positive solution")
+            raise CertificationError(
+                f"exact: edge Lyapunov equation has no positive solution for the edge with "
+                f"kp = {edges.kp[q]:g}, kd = {edges.kd[q]:g}")
     parent = edges.parent
     nchild = np.bincount(parent[parent >= 0], minlength=edges.size)
     depth = np.zeros(edges.size, dtype=int)

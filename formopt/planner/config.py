@@ -19,7 +19,10 @@ SOLVERS = ("ipopt", "sqpmethod")
 def _positive(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ScenarioError(f"planner: {name} must be a number, got {value!r}")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:  # an integer with hundreds of digits
+        out = math.inf
     if not (math.isfinite(out) and out > 0):
         raise ScenarioError(f"planner: {name} must be a finite number > 0, got {value!r}")
     return out
@@ -104,6 +107,14 @@ class PlannerConfig:
         object.__setattr__(self, "angles", _count(self.angles, "angles", 3))
         object.__setattr__(self, "radii", _count(self.radii, "radii", 1))
         object.__setattr__(self, "arc_pieces", _count(self.arc_pieces, "arc_pieces", 1))
+        from formopt import limits  # sizes refused before any allocation (docs/limits.md)
+
+        if self.candidates > limits.MAX_CANDIDATES or self.arc_pieces > limits.MAX_ARC_PIECES:
+            raise ScenarioError(
+                f"planner: expected angles x radii + 1 <= {limits.MAX_CANDIDATES} and "
+                f"arc_pieces <= {limits.MAX_ARC_PIECES} (docs/limits.md), got "
+                f"{self.angles} x {self.radii} + 1 = {self.candidates} and {self.arc_pieces}"
+            )
         if self.max_iter is not None:
             object.__setattr__(self, "max_iter", _count(self.max_iter, "max_iter", 1))
         if not isinstance(self.solver_options, Mapping):
