@@ -567,10 +567,12 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
         )
     chars = np.frombuffer("".join(body).encode("ascii"), dtype=np.uint8).reshape(rows, cols)
     known = np.frombuffer("".join(sorted(MOVINGAI_PASSABLE | MOVINGAI_BLOCKED)).encode(), np.uint8)
-    unknown_chars = set(np.unique(chars[~np.isin(chars, known)]).tobytes().decode("ascii"))
-    if unknown_chars:
+    bad_cells = np.argwhere(~np.isin(chars, known))
+    if bad_cells.size:
+        r, c = (int(v) + 1 for v in bad_cells[0])
         raise MapError(
-            f"{where}: expected only the characters .GS@OTW, got {''.join(sorted(unknown_chars))!r}"
+            f"{where}: expected only the characters .GS@OTW, got another character on map "
+            f"line {r}, column {c}"
         )
     blocked = np.isin(chars, np.frombuffer("".join(sorted(MOVINGAI_BLOCKED)).encode(), np.uint8))
     return OccupancyGrid(blocked[::-1], 1.0, (0.0, 0.0))

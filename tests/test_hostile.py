@@ -385,3 +385,31 @@ def test_two_runs_into_one_folder_cannot_both_succeed(work):
     loser = err_b if b.returncode == 2 else err_a
     assert "being written by another formopt process" in loser and loser.count("\n") == 1
     assert _consistent(out) == "complete"
+
+
+def _strict(text: str):
+    def refuse(name):
+        raise AssertionError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_run_without_an_admissible_step_writes_valid_json(work, capsys, monkeypatch):
+    # The last control step had no admissible candidate (its value is inf, as seen with
+    # unicycles): --json and summary.json must still be strict JSON, with null there.
+    import formopt.simulate as sim
+
+    real = sim.simulate
+
+    def no_admissible_last_step(*args, **kwargs):
+        result = real(*args, **kwargs)
+        values = np.array(result.leader_plan_values, dtype=float)
+        values[-1] = np.inf
+        object.__setattr__(result, "leader_plan_values", values)
+        return result
+
+    monkeypatch.setattr(sim, "simulate", no_admissible_last_step)
+    assert main(["run", "s.toml", "--json", "--out", "o"]) == 0
+    printed = _strict(capsys.readouterr().out)
+    written = _strict((work / "o" / "summary.json").read_text())
+    assert printed["final_value"] is None and written["final_value"] is None
