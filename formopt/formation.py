@@ -405,9 +405,33 @@ def read_toml(path: Path, error: type[Exception], what: str) -> dict[str, Any]:
         raise error(f"{path}: expected a UTF-8 {what} file, got a byte that is not UTF-8 "
                     f"at offset {exc.start}") from None
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         # tomllib's message is "<problem> (at line L, column C)", without the text.
         raise error(f"{path}: not valid TOML ({exc})") from None
     except RecursionError:
         raise error(f"{path}: not valid TOML (nested too deep)") from None
+    bad = _oversized_int(data, "")
+    if bad is not None:
+        # TOML integers are 64-bit (toml.io v1.0.0); tomllib accepts more.
+        raise error(f"{path}: {bad}: expected a TOML integer (64-bit), got an integer with "
+                    f"more digits")
+    return data
+
+
+def _oversized_int(value: Any, key: str) -> str | None:
+    """The key of the first integer outside the 64-bit TOML range, or None.
+
+    Iterative: a deeply nested document must not exhaust the interpreter's stack.
+    """
+    stack = [(key, value)]
+    while stack:
+        key, value = stack.pop()
+        if isinstance(value, int) and not isinstance(value, bool):
+            if not -(2**63) <= value < 2**63:
+                return key
+        elif isinstance(value, dict):
+            stack.extend((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((f"{key}[{i}]", v) for i, v in enumerate(value))
+    return None

@@ -150,21 +150,23 @@ def _robots(n: int) -> str:
 
 CASES = {
     # integers too large for a float, in every kind of numeric field
-    "huge-int-kp": (lambda w: _formation(w, "kp = 2.0", f"kp = {BIG}"), "too large"),
-    "huge-int-offset": (lambda w: _formation(w, "[-0.5, 0.3]", f"[{BIG}, 0.3]"), "too large"),
+    "huge-int-kp": (lambda w: _formation(w, "kp = 2.0", f"kp = {BIG}"), "TOML integer (64-bit)"),
+    "huge-int-offset": (lambda w: _formation(w, "[-0.5, 0.3]", f"[{BIG}, 0.3]"), "TOML integer (64-bit)"),
     "huge-int-accel": (lambda w: _formation(w, "leader_accel_max = 1.0",
-                                            f"leader_accel_max = {BIG}"), "too large"),
+                                            f"leader_accel_max = {BIG}"), "TOML integer (64-bit)"),
     "huge-int-duration": (lambda w: _scenario(w, "duration_s = 2.0", f"duration_s = {BIG}"),
-                          "too large"),
-    "huge-int-planner-kp": (lambda w: _scenario(w, "kp = 1.0", f"kp = {BIG}"), "too large"),
+                          "TOML integer (64-bit)"),
+    "huge-int-planner-kp": (lambda w: _scenario(w, "kp = 1.0", f"kp = {BIG}"), "TOML integer (64-bit)"),
     "huge-int-range": (lambda w: _scenario(w, "[planner]", f"[sensor]\nrange_m = {BIG}\n"
-                                                           "[planner]"), "too large"),
+                                                           "[planner]"), "TOML integer (64-bit)"),
     "huge-int-yaml-resolution": (lambda w: _yaml(w, "resolution: 0.1", f"resolution: {BIG}"),
                                  "resolution"),
     "huge-int-yaml-origin": (lambda w: _yaml(w, "[0.0, 0.0, 0.0]", f"[{BIG}, 0.0, 0.0]"),
                              "origin"),
     "huge-int-heading-weight": (lambda w: _scenario(w, "kp = 1.0", f"kp = 1.0\n"
-                                                    f"heading_weight = {BIG}"), "heading_weight"),
+                                                    f"heading_weight = {BIG}"), "64-bit"),
+    "huge-int-unicycle-mass": (lambda w: _scenario(w, "[planner]", "[robot]\noffset_m = 0.1\n"
+                                                   f"mass = {BIG}\n[planner]"), "robot.mass"),
     # shapes and types
     "offset-table": (lambda w: _formation(w, "offset = [-0.5, 0.3]",
                                           "offset = {x = -1.5, y = 0.75}"), "2-vector"),
@@ -221,6 +223,8 @@ CASES = {
                      "at most 256 robots"),
     "formation-fifo": (lambda w: (os.mkfifo(w / "fifo.toml"), ["certify", "fifo.toml"])[-1],
                        "a FIFO"),
+    "map-fifo": (lambda w: (os.mkfifo(w / "fifo.yaml"),
+                            ["flo", "fifo.yaml", "--formation", "f.toml"])[-1], "a FIFO"),
     "map-dev-zero": (lambda w: ((w / "zero.map").symlink_to("/dev/zero"),
                                 ["flo", "zero.map", "--formation", "f.toml"])[-1], "a device"),
     "map-is-directory": (lambda w: ((w / "d.yaml").mkdir(),
@@ -263,6 +267,33 @@ def test_hostile_input_is_one_line_exit_2_and_changes_nothing(case, work, capsys
     _refused(argv, capsys, match)
     assert time.perf_counter() - t0 < 20  # refused, not computed
     assert _tree(work) == before
+
+
+@pytest.mark.parametrize("command", ["flo", "navfn"])
+def test_out_file_is_written_under_exactly_its_name_once(command, work, capsys):
+    extra = ["--formation", "f.toml"] if command == "flo" else ["--goal", "3.0", "1.5"]
+    argv = [command, "map.npz", *extra, "--out", "x.NPZ"]
+    assert main(argv) == 0
+    assert sorted(p.name for p in work.glob("x.*")) == ["x.NPZ"]
+    with np.load(work / "x.NPZ") as z:
+        assert "resolution" in z.files
+    capsys.readouterr()
+    before = _tree(work)
+    _refused(argv, capsys, "exists; pass --force")
+    assert _tree(work) == before
+    assert main([*argv, "--force"]) == 0
+
+
+def test_single_out_file_never_replaces_a_run_figure(work, capsys):
+    assert main(["run", "s.toml", "--out", "o"]) == 0
+    capsys.readouterr()
+    before = _tree(work / "o")
+    _refused(["flo", "map.npz", "--formation", "f.toml", "--out", "o/run.png"], capsys,
+             "exists; pass --force")
+    assert _tree(work / "o") == before
+    # A rerun into its own folder replaces its own unchanged files without --force.
+    assert main(["run", "s.toml", "--out", "o"]) == 0
+    assert _consistent(work / "o") == "complete"
 
 
 def test_yaml_and_movingai_errors_never_echo_the_file(work, capsys):
