@@ -226,8 +226,15 @@ def _positive_resolution(value: Any, where: str) -> float:
     try:
         h = _finite(value)
     except ValueError:
+        hint = ""
+        if isinstance(value, str) and len(value) < 30:
+            try:
+                float(value)
+                hint = " (YAML 1.1 reads 1e-5 as text: write 1.0e-5)"
+            except ValueError:
+                pass
         raise MapError(f"{where}: expected a positive finite number for the resolution, got "
-                       f"{_show(value)}") from None
+                       f"{_show(value)}{hint}") from None
     if not limits.MIN_RESOLUTION_M <= h <= limits.MAX_RESOLUTION_M:
         raise MapError(f"{where}: expected a resolution in [{limits.MIN_RESOLUTION_M:g}, "
                        f"{limits.MAX_RESOLUTION_M:g}] m (docs/limits.md), got {h:g}")

@@ -111,3 +111,41 @@ def test_frozen():
     with pytest.raises(AttributeError):
         f.robots[0].name = "x"  # type: ignore[misc]
     assert isinstance(f.robots[0], Robot) and isinstance(f, Formation)
+
+
+@pytest.mark.parametrize("name", ["leader", "r_1", "R2-d2.left", "_x", "a" * 64])
+def test_identifier_names_are_accepted(name):
+    assert Robot(name).name == name
+
+
+@pytest.mark.parametrize("name", ["", "1st", "a b", "le\nft", "\x1b[31mred", "a" * 65, "é"])
+def test_other_names_are_refused(name):
+    with pytest.raises(FormationError, match="expected an identifier"):
+        Robot(name)
+
+
+def test_two_robots_at_one_place_are_refused():
+    robots = (Robot("l"), Robot("a", "l", (1.0, 0.0), 1.0, 1.0),
+              Robot("b", "a", (-1.0, 0.0), 1.0, 1.0))  # b sits on the leader
+    with pytest.raises(FormationError, match="robot 'b'.*same position as robot 'l'"):
+        Formation(robots)
+
+
+@pytest.mark.parametrize("kp, kd, fragment", [
+    (1e4, 100.0, "kp must be in"), (1.0, 2e-4, "kd must be in"),
+    (1.0, 100.0, "damping ratio"), (100.0, 0.1, "damping ratio"),
+])
+def test_gains_outside_the_documented_limits_are_refused(kp, kd, fragment):
+    with pytest.raises(FormationError, match=fragment):
+        Robot("a", "l", (1.0, 0.0), kp, kd)
+
+
+def test_robot_count_is_limited_before_building():
+    from formopt.limits import MAX_ROBOTS
+
+    raw = [{"name": "r0"}] + [{"name": f"r{i}", "parent": "r0", "offset": [float(i), 0.0],
+                               "kp": 1.0, "kd": 1.0} for i in range(1, MAX_ROBOTS + 1)]
+    with pytest.raises(FormationError, match=f"at most {MAX_ROBOTS} robots"):
+        formation_from_mapping({"leader_accel_max": 1.0, "robots": raw})
+    assert formation_from_mapping({"leader_accel_max": 1.0, "robots": raw[:MAX_ROBOTS]}).n == \
+        MAX_ROBOTS

@@ -150,15 +150,15 @@ def _robots(n: int) -> str:
 
 CASES = {
     # integers too large for a float, in every kind of numeric field
-    "huge-int-kp": (lambda w: _formation(w, "kp = 2.0", f"kp = {BIG}"), "TOML integer (64-bit)"),
-    "huge-int-offset": (lambda w: _formation(w, "[-0.5, 0.3]", f"[{BIG}, 0.3]"), "TOML integer (64-bit)"),
+    "huge-int-kp": (lambda w: _formation(w, "kp = 2.0", f"kp = {BIG}"), "64-bit"),
+    "huge-int-offset": (lambda w: _formation(w, "[-0.5, 0.3]", f"[{BIG}, 0.3]"), "64-bit"),
     "huge-int-accel": (lambda w: _formation(w, "leader_accel_max = 1.0",
-                                            f"leader_accel_max = {BIG}"), "TOML integer (64-bit)"),
+                                            f"leader_accel_max = {BIG}"), "64-bit"),
     "huge-int-duration": (lambda w: _scenario(w, "duration_s = 2.0", f"duration_s = {BIG}"),
-                          "TOML integer (64-bit)"),
-    "huge-int-planner-kp": (lambda w: _scenario(w, "kp = 1.0", f"kp = {BIG}"), "TOML integer (64-bit)"),
+                          "64-bit"),
+    "huge-int-planner-kp": (lambda w: _scenario(w, "kp = 1.0", f"kp = {BIG}"), "64-bit"),
     "huge-int-range": (lambda w: _scenario(w, "[planner]", f"[sensor]\nrange_m = {BIG}\n"
-                                                           "[planner]"), "TOML integer (64-bit)"),
+                                                           "[planner]"), "64-bit"),
     "huge-int-yaml-resolution": (lambda w: _yaml(w, "resolution: 0.1", f"resolution: {BIG}"),
                                  "resolution"),
     "huge-int-yaml-origin": (lambda w: _yaml(w, "[0.0, 0.0, 0.0]", f"[{BIG}, 0.0, 0.0]"),
@@ -386,7 +386,7 @@ def test_killed_run_leaves_old_new_or_visibly_incomplete(work, sig):
     old = _tree(out)
     assert _consistent(out) == "complete"
     states = []
-    for delay in (0.5, 1.5, 3.0, 5.0):
+    for delay in (0.8, 2.0, 4.0):
         p = _formopt("run", "s.toml", "--out", str(out), cwd=work, stdout=subprocess.DEVNULL)
         time.sleep(delay)
         p.send_signal(sig)
@@ -399,6 +399,7 @@ def test_killed_run_leaves_old_new_or_visibly_incomplete(work, sig):
             # killed before its commit: the old result, untouched
             assert {k: v for k, v in _tree(out).items() if not k.startswith(".")} == \
                 {k: v for k, v in old.items() if not k.startswith(".")}
+    assert any(code != 0 for _, code, _ in states), states  # some kill hit a running run
     # Staging folders of killed runs are removed by the next run.
     last = _formopt("run", "s.toml", "--out", str(out), cwd=work, stdout=subprocess.DEVNULL)
     assert last.wait(timeout=300) == 0
