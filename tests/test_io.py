@@ -210,3 +210,16 @@ def test_json_nonfinite_numbers_become_null():
                                 "d": [1.5, None], "e": 3, "f": None, "g": "x"}
     assert "NaN" not in text and "Infinity" not in text
     assert json_safe((1.0, 2)) == [1.0, 2]
+
+
+def test_a_user_file_named_like_the_manifest_in_a_subfolder_is_kept(tmp_path):
+    (tmp_path / "discrete").mkdir()
+    (tmp_path / "discrete" / MANIFEST).write_text("mine")
+    with pytest.raises(FormoptError, match="not formopt's manifest"):
+        open_output_dir(tmp_path, ["discrete/summary.json"], force=False)
+    od = open_output_dir(tmp_path, ["other/summary.json"], force=False)
+    _stage(od, "discrete/summary.json", b"{}")  # written where it was not announced
+    with pytest.raises(FormoptError, match="not formopt's manifest"):
+        od.commit()
+    assert (tmp_path / "discrete" / MANIFEST).read_text() == "mine"
+    assert not (tmp_path / "discrete" / "summary.json").exists()

@@ -274,12 +274,8 @@ def _check_dir(out: Path, names: Iterable[str], force: bool) -> None:
         raise FormoptError(f"--out: {out} exists and is not a directory")
     if not out.is_dir():
         return
-    try:
-        _read_manifest(out)
-    except ValueError:
-        if not force:
-            raise FormoptError(f"--out: {out / MANIFEST} exists and is not formopt's "
-                               f"manifest; pass --force to overwrite it") from None
+    if not force:
+        _check_manifests(out, {Path(n).parent for n in names} | {Path(".")})
     for name in names:
         target = out / name
         for parent in reversed(Path(name).parents[:-1]):
@@ -291,6 +287,18 @@ def _check_dir(out: Path, names: Iterable[str], force: bool) -> None:
         if not force and os.path.lexists(target) and not _ours(target):
             what = "is a symbolic link" if target.is_symlink() else "exists"
             raise FormoptError(f"--out: {target} {what}; pass --force to overwrite it")
+
+
+def _check_manifests(out: Path, subdirs: Iterable[Path]) -> None:
+    """Refuse to replace a file named like the manifest that formopt did not write."""
+    for sub in sorted(subdirs):
+        d = out / sub
+        try:
+            if d.is_dir():
+                _read_manifest(d)
+        except ValueError:
+            raise FormoptError(f"--out: {d / MANIFEST} exists and is not formopt's "
+                               f"manifest; pass --force to overwrite it") from None
 
 
 class OutputDir:
@@ -376,6 +384,8 @@ class OutputDir:
                 if not self.force and os.path.lexists(final) and not _ours(final):
                     raise FormoptError(f"--out: {final} was created while formopt was "
                                        f"computing; pass --force to overwrite it")
+            if not self.force:
+                _check_manifests(self.path, by_dir)
             manifests = {}
             for sub, rels in by_dir.items():
                 d = self.path / sub
