@@ -70,8 +70,10 @@ class OccupancyGrid:
         try:
             ox, oy = (_finite(v) for v in self.origin_xy)
         except (TypeError, ValueError):
-            raise MapError(f"grid: origin must be (x, y) finite numbers, got "
-                           f"{_show(self.origin_xy)}") from None
+            shown = (f"({', '.join(_show(v) for v in self.origin_xy)})"
+                     if isinstance(self.origin_xy, tuple | list) and len(self.origin_xy) <= 3
+                     else _show(self.origin_xy))
+            raise MapError(f"grid: origin must be (x, y) finite numbers, got {shown}") from None
         if max(abs(ox), abs(oy)) > limits.MAX_COORDINATE_M:
             raise MapError(f"grid: expected origin coordinates within +-{limits.MAX_COORDINATE_M:g}"
                            f" m (docs/limits.md), got ({ox:g}, {oy:g})")
@@ -551,7 +553,10 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
     dims = {}
     for key in ("height", "width"):
         value = header.get(key, "")
-        if not value.isdigit() or not 1 <= int(value) <= limits.MAX_CELLS:
+        if value.isdigit() and int(value) > limits.MAX_CELLS:
+            raise MapError(f"{where}: expected at most {limits.MAX_CELLS} cells "
+                           f"(docs/limits.md), got {key} {int(value)}")
+        if not value.isdigit() or int(value) < 1:
             raise MapError(f"{where}: expected a Moving AI header with a positive integer "
                            f"{key} and a 'map' line, got " + ("none" if key not in header
                                                                else "another value"))
@@ -631,6 +636,8 @@ def load_npz(path: str | Path) -> OccupancyGrid:
             f"{res.shape} and {origin.shape}"
         )
     unknown = arrays.get("unknown")
+    if unknown is not None and unknown.dtype.kind not in "biu":
+        raise MapError(f"{where}: expected 'unknown' a bool array, got {unknown.dtype}")
     return OccupancyGrid(
         occ.astype(bool),
         _positive_resolution(res.reshape(()).item(), where),

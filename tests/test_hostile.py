@@ -189,6 +189,11 @@ CASES = {
     "npz-complex-resolution": (lambda w: _npz(w, resolution=np.complex128(0.1)),
                                "real numbers"),
     "npz-string-origin": (lambda w: _npz(w, origin=np.array(["a", "b"])), "real numbers"),
+    "npz-unknown-strings": (lambda w: _npz(w, unknown=np.full((30, 30), "a")), "bool array"),
+    "movingai-height-1e8": (lambda w: _write(w, "h.map", "type octile\nheight 99999999\n"
+                                             "width 99999999\nmap\n",
+                                             ["flo", "h.map", "--formation", "f.toml"]),
+                            "at most 16000000 cells"),
     "npz-truncated": (lambda w: _write(w, "t.npz", (w / "map.npz").read_bytes()[:200],
                                        ["flo", "t.npz", "--formation", "f.toml"]),
                       "truncated or different"),
