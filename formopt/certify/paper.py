@@ -26,16 +26,27 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from formopt.certify.certificate import Certificate
+from formopt.certify.certificate import (
+    RTOL,
+    START_AT_REST,
+    Certificate,
+    Derived,
+    build_certificate,
+    evidence,
+    fail,
+)
 from formopt.certify.dynamics import channel_bounds
-from formopt.certify.exact import ACCEL_ASSUMPTION
 from formopt.exceptions import CertificationError
 from formopt.formation import Formation
 
-__all__ = ["Q0", "DECAY", "EdgeGain", "edge_gain", "round_up", "edge_inputs", "certify_paper"]
+__all__ = ["Q0", "DECAY", "EdgeGain", "edge_gain", "round_up", "edge_inputs", "certify_paper",
+           "check_paper", "check_edges", "START_IN_LEVEL_SET"]
 
 Q0 = np.array([[1.0, 0.5], [0.5, 2.0]])
 DECAY = 0.5  # the paper's constant in V̇ ≤ -½‖x‖² + ...; valid since λ_min(Q0) ≈ 0.79
+START_IN_LEVEL_SET = START_AT_REST + ", inside every edge's invariant level set"
+_HOW = ("||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
+        "inequality); input_bound = K_i + bound on the parent's acceleration")
 
 
 @dataclass(frozen=True)
@@ -95,6 +106,11 @@ def edge_inputs(formation: Formation, gain_of) -> tuple[np.ndarray, np.ndarray]:
     """Per robot: bound ``U_i`` on its edge input and bound ``B_i`` on its ``v_i``.
 
     ``gain_of(i)`` returns the robot's :class:`EdgeGain`. The leader's ``U`` is 0.
+
+    Raises
+    ------
+    CertificationError
+        When the bounds overflow (they grow geometrically with depth: deep chains).
     """
     n = formation.n
     K = channel_bounds(formation)
@@ -107,15 +123,11 @@ def edge_inputs(formation: Formation, gain_of) -> tuple[np.ndarray, np.ndarray]:
             continue
         U[i] = formation.robots[i].disturbance + Bv[p]
         Bv[i] = formation.robots[i].disturbance + gain_of(i).accel_gain * U[i]
+        if not math.isfinite(Bv[i] * gain_of(i).gain * 10.0 * formation.depth(i)):
+            raise CertificationError(
+                f"paper/lemma: the edge-by-edge bounds overflow at robot "
+                f"{formation.names[i]!r} (depth {formation.depth(i)}); use method exact")
     return U, Bv
-
-
-def _accel_bounds(formation: Formation, Bv: np.ndarray) -> tuple[float, ...]:
-    a_ff = formation.leader_accel_max if formation.mode == "broadcast" else 0.0
-    out = Bv + a_ff
-    lead = formation.leader_index
-    out[lead] = formation.leader_accel_max + formation.robots[lead].disturbance
-    return tuple(out.tolist())
 
 
 def _gains(formation: Formation) -> dict[int, EdgeGain]:
@@ -130,26 +142,6 @@ def _gains(formation: Formation) -> dict[int, EdgeGain]:
     return out
 
 
-def _common(formation: Formation, method: str, radius, data, assumption: str) -> Certificate:
-    return Certificate(
-        method=method,
-        mode=formation.mode,
-        names=formation.names,
-        radius=tuple(float(x) for x in radius),
-        lower_bound=(None,) * formation.n,
-        accel_bound=_accel_bounds(formation, data.pop("_Bv")),
-        offset_from_leader=tuple(map(tuple, formation.offsets_from_leader().tolist())),
-        body_radius=tuple(formation.body_radii().tolist()),
-        assumptions=(
-            "the formation starts in perfect formation at rest (all e_i = 0, de_i/dt = 0), "
-            "inside every edge's invariant level set",
-            ACCEL_ASSUMPTION,
-            assumption,
-        ),
-        data=data,
-    )
-
-
 def certify_paper(formation: Formation) -> Certificate:
     """Example 2.10 per edge (gain rounded up as in the paper), radii added along paths."""
     gains = _gains(formation)
@@ -160,8 +152,77 @@ def certify_paper(formation: Formation) -> Certificate:
         "edges": {formation.names[i]: {**g.to_dict(), "input_bound": float(U[i]),
                                        "edge_radius": float(rho[i])}
                   for i, g in gains.items()},
-        "_Bv": Bv,
     }
-    return _common(formation, "paper", radius, data,
-                   "||y_i|| <= sum over the path of gain_paper * input_bound (triangle "
-                   "inequality); input_bound = K_i + bound on the parent's acceleration")
+    return build_certificate(formation, "paper", radius, Bv,
+                             assumptions=(START_IN_LEVEL_SET, _HOW), data=data)
+
+
+def check_edges(cert: Certificate, formation: Formation) -> tuple[dict, np.ndarray]:
+    """Re-derive the per-edge Example 2.10 data shared by ``paper`` and ``lemma``.
+
+    Every follower needs an edge entry with the formation's gains and a ``P`` that
+    solves ``AᵀP + PA = -Q₀``; ``γ``, its rounding and the acceleration gain are
+    recomputed from ``P``, and the input bounds ``U`` along the tree.
+
+    Returns
+    -------
+    edges : dict
+        Robot index → its data entry (``input_bound`` checked against ``U``).
+    v_bound : ndarray (n,)
+        Re-derived acceleration bound ``B_i`` of every robot (the leader's channel).
+    """
+    edges = evidence(cert, "edges")
+    parents = formation.parent_indices
+    followers = [i for i in range(formation.n) if parents[i] != -1]
+    if set(edges) != {formation.names[i] for i in followers}:
+        fail(cert, "'edges' must have one entry per follower")
+    entries, accel_gain = {}, {}
+    for i in followers:
+        name, r = formation.names[i], formation.robots[i]
+        e = edges[name]
+        where = f"edge {name!r}"
+        try:
+            kp, kd, P = float(e["kp"]), float(e["kd"]), np.asarray(e["P"], dtype=float)
+            gain, paper = float(e["gain_unrounded"]), float(e["gain_paper"])
+        except (KeyError, TypeError, ValueError):
+            fail(cert, f"{where}: kp, kd, P, gain_unrounded or gain_paper missing")
+        if (kp, kd) != (r.kp, r.kd) or P.shape != (2, 2) or not np.array_equal(P, P.T):
+            fail(cert, f"{where}: gains differ from the formation's or P is not symmetric 2x2")
+        A = np.array([[0.0, 1.0], [-kp, -kd]])
+        if not np.allclose(A.T @ P + P @ A, -Q0, atol=1e-9):
+            fail(cert, f"{where}: P does not solve A^T P + P A = -Q0")
+        lam = np.linalg.eigvalsh(P)
+        if not lam[0] > 0:
+            fail(cert, f"{where}: P is not positive definite")
+        rho = float(np.linalg.norm(2 * P[:, 1])) / DECAY
+        if not np.isclose(math.sqrt(lam[1] / lam[0]) * rho, gain, rtol=RTOL, atol=0):
+            fail(cert, f"{where}: gain {gain} != its re-derivation from P")
+        if paper != round_up(gain):
+            fail(cert, f"{where}: gain_paper {paper} != gain_unrounded rounded up")
+        kappa = np.array([kp, kd])
+        accel_gain[i] = math.sqrt(float(lam[1]) * rho**2 * float(kappa @ np.linalg.solve(P, kappa)))
+        entries[i] = e
+    K = channel_bounds(formation)
+    U, Bv = np.zeros(formation.n), np.zeros(formation.n)
+    for i in formation.topological_order():
+        p = parents[i]
+        if p == -1:
+            Bv[i] = K[i]
+            continue
+        U[i] = K[i] + Bv[p]
+        Bv[i] = K[i] + accel_gain[i] * U[i]
+        if not np.isclose(entries[i].get("input_bound", math.nan), U[i], rtol=RTOL, atol=0):
+            fail(cert, f"edge {formation.names[i]!r}: input_bound != its re-derivation "
+                 f"{U[i]!r}")
+    return entries, Bv
+
+
+def check_paper(cert: Certificate, formation: Formation) -> Derived:
+    """Re-derive a ``paper`` certificate's radii from its data (see :func:`check_edges`)."""
+    entries, Bv = check_edges(cert, formation)
+    rho = {i: float(e["gain_paper"]) * float(e["input_bound"]) for i, e in entries.items()}
+    for i, e in entries.items():
+        if not np.isclose(e.get("edge_radius", math.nan), rho[i], rtol=RTOL, atol=0):
+            fail(cert, f"edge {formation.names[i]!r}: edge_radius != gain_paper * input_bound")
+    radius = [sum(rho[k] for k in formation.path_to_leader(i)) for i in range(formation.n)]
+    return Derived(np.array(radius), Bv, None, (START_IN_LEVEL_SET, _HOW))
