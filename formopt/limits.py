@@ -66,9 +66,9 @@ MAX_DURATION_S = 1e6
 MAX_STEPS = 2_000_000
 # Steps x robots: the trajectory arrays hold ~20 floats per robot and step (~3 GB).
 MAX_ROBOT_STEPS = 20_000_000
-# Robots in one formation. Exact certification, measured on this 2-core machine under
-# load: a 256-robot star 1.6 s; chains of 64, 128, 256 robots 6.4 s, 15 s, 135 s.
-MAX_ROBOTS = 256
+# Robots in a formation file (loading; 10,000 took > 8 GB on the way to certify).
+# Certification itself stops at formopt.certify.MAX_ROBOTS (500, measured there).
+MAX_ROBOTS = 2_000
 # Sampled accelerations (angles x radii + 1) and braking arc pieces of the planner.
 MAX_CANDIDATES = 100_000
 MAX_ARC_PIECES = 1_000

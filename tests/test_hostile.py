@@ -225,7 +225,7 @@ CASES = {
                           "damping ratio"),
     "dt-1e-7": (lambda w: _scenario(w, "dt_s = 0.01", "dt_s = 1e-7"), "2000000"),
     "robots-10000": (lambda w: _write(w, "many.toml", _robots(10_000), ["certify", "many.toml"]),
-                     "at most 256 robots"),
+                     "at most 2000 robots"),
     "formation-fifo": (lambda w: (os.mkfifo(w / "fifo.toml"), ["certify", "fifo.toml"])[-1],
                        "a FIFO"),
     "map-fifo": (lambda w: (os.mkfifo(w / "fifo.yaml"),
