@@ -10,7 +10,6 @@ Loaders (``docs/guide/maps.md``): ROS map_server YAML + PGM/PNG, plain images, M
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,14 @@ from typing import Any
 import numpy as np
 
 from formopt import limits
+from formopt._readers import (
+    finite,
+    positive_resolution,
+    read_yaml,
+    require_regular,
+    show_value,
+    show_word,
+)
 from formopt.exceptions import MapError
 
 __all__ = [
@@ -67,14 +74,14 @@ class OccupancyGrid:
                            f"got {occ.shape[0]} x {occ.shape[1]} = {occ.size}")
         h = self.resolution_m
         if isinstance(h, bool) or not isinstance(h, int | float | np.floating | np.integer):
-            raise MapError(f"grid: resolution must be a positive number, got {_show(h)}")
-        h = _positive_resolution(h, "grid")
+            raise MapError(f"grid: resolution must be a positive number, got {show_value(h)}")
+        h = positive_resolution(h, "grid")
         try:
-            ox, oy = (_finite(v) for v in self.origin_xy)
+            ox, oy = (finite(v) for v in self.origin_xy)
         except (TypeError, ValueError):
-            shown = (f"({', '.join(_show(v) for v in self.origin_xy)})"
+            shown = (f"({', '.join(show_value(v) for v in self.origin_xy)})"
                      if isinstance(self.origin_xy, tuple | list) and len(self.origin_xy) <= 3
-                     else _show(self.origin_xy))
+                     else show_value(self.origin_xy))
             raise MapError(f"grid: origin must be (x, y) finite numbers, got {shown}") from None
         if max(abs(ox), abs(oy)) > limits.MAX_COORDINATE_M:
             raise MapError(f"grid: expected origin coordinates within +-{limits.MAX_COORDINATE_M:g}"
@@ -215,67 +222,6 @@ def load_map(path: str | Path, resolution_m: float | None = None) -> OccupancyGr
     )
 
 
-def _show(value: Any) -> str:
-    """A value for a message: numbers as written, anything else by its type only -- a
-    map path may point at a file that is not a map, whose content must not be echoed."""
-    if isinstance(value, bool | int | float | np.number) and len(repr(value)) <= 40:
-        return repr(value)
-    if isinstance(value, int):
-        return "an integer too large for a float"
-    return f"a {type(value).__name__}"
-
-
-def _show_word(value: Any) -> str:
-    """A short word as written (an option such as a mode), anything else by type."""
-    if isinstance(value, str) and len(value) <= 20 and value.isidentifier():
-        return repr(value)
-    return _show(value)
-
-
-def _finite(value: Any) -> float:
-    """``float(value)`` if it is a finite real number; ValueError otherwise."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ValueError("not a number")
-    try:
-        out = float(value)
-    except OverflowError:
-        raise ValueError("too large") from None
-    if not math.isfinite(out):
-        raise ValueError("not finite")
-    return out
-
-
-def _positive_resolution(value: Any, where: str) -> float:
-    try:
-        h = _finite(value)
-    except ValueError:
-        hint = ""
-        if isinstance(value, str) and len(value) < 30:
-            try:
-                float(value)
-                hint = " (YAML 1.1 reads 1e-5 as text: write 1.0e-5)"
-            except ValueError:
-                pass
-        raise MapError(f"{where}: expected a positive finite number for the resolution, got "
-                       f"{_show(value)}{hint}") from None
-    if not limits.MIN_RESOLUTION_M <= h <= limits.MAX_RESOLUTION_M:
-        raise MapError(f"{where}: expected a resolution in [{limits.MIN_RESOLUTION_M:g}, "
-                       f"{limits.MAX_RESOLUTION_M:g}] m (docs/limits.md), got {h:g}")
-    return h
-
-
-def _regular(path: Path, max_bytes: int, what: str, where: str) -> None:
-    """Refuse a FIFO, a device, a directory or an oversized file before opening it."""
-    try:
-        limits.check_regular(path, max_bytes, what)
-    except FileNotFoundError:
-        raise MapError(f"{where}: expected an existing file, got none") from None
-    except OSError as exc:
-        raise MapError(f"{where}: expected a readable {what}, got {exc.strerror}") from None
-    except ValueError as exc:
-        raise MapError(f"{where}: {exc}") from None
-
-
 def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """Pixel brightness in [0, 1] and opacity mask, image row 0 at the top.
 
@@ -285,7 +231,7 @@ def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
     from PIL import Image, UnidentifiedImageError
 
     where = f"map image {path}"
-    _regular(path, limits.MAX_MAP_BYTES, "image file", where)
+    require_regular(path, limits.MAX_MAP_BYTES, "image file", where)
     try:
         with warnings.catch_warnings():
             # Pillow's own bomb check is replaced by formopt's cell limit, checked on
@@ -380,7 +326,7 @@ def _classify(
 def _thresholds(occupied_thresh: Any, free_thresh: Any, where: str) -> tuple[float, float]:
     for name, v in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
-            raise MapError(f"{where}: expected {name} a number in [0, 1], got {_show(v)}")
+            raise MapError(f"{where}: expected {name} a number in [0, 1], got {show_value(v)}")
     if free_thresh > occupied_thresh:
         raise MapError(
             f"{where}: expected free_thresh <= occupied_thresh, got {free_thresh} > "
@@ -410,75 +356,16 @@ def load_image(
     """
     p = Path(path)
     where = f"map image {p}"
-    h = _positive_resolution(resolution_m, where)
+    h = positive_resolution(resolution_m, where)
     occ_t, free_t = _thresholds(occupied_thresh, free_thresh, where)
     if mode not in _MODES:
-        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {_show_word(mode)}")
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {show_word(mode)}")
     shade, opaque = _read_shade(p, mode)
     occ, unk = _classify(
         shade, opaque, mode=mode, negate=bool(negate), occupied_thresh=occ_t, free_thresh=free_t
     )
     # Image row 0 is the top of the map; grid row 0 is the bottom.
     return OccupancyGrid(occ[::-1], h, origin_xy, unk[::-1])
-
-
-def _yaml_loader():  # noqa: ANN202 -- a yaml.SafeLoader subclass, built lazily
-    import yaml
-
-    class NoAliasLoader(yaml.SafeLoader):
-        """A safe loader that refuses aliases: a map YAML needs none, and nested
-        aliases expand a few hundred bytes into gigabytes ("billion laughs")."""
-
-        def compose_node(self, parent, index):  # noqa: ANN001, ANN201
-            if self.check_event(yaml.AliasEvent):
-                mark = self.peek_event().start_mark
-                raise yaml.YAMLError(f"aliases (*name) are not supported, at line "
-                                     f"{mark.line + 1}, column {mark.column + 1}")
-            return super().compose_node(parent, index)
-
-    return NoAliasLoader
-
-
-def _yaml_problem(exc: Exception) -> str:
-    """What is wrong and where, never the offending text itself."""
-    problem = getattr(exc, "problem", None) or getattr(exc, "context", None)
-    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-    if problem is None:
-        return str(exc)
-    where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
-    # PyYAML quotes the offending character or token in some problems; keep it short.
-    return f"{problem[:60]}{where}"
-
-
-def _read_yaml(path: Path) -> dict[str, Any]:
-    import yaml
-
-    where = f"map {path}"
-    try:
-        raw = limits.read_regular(path, limits.MAX_TEXT_BYTES, "YAML file")
-    except FileNotFoundError:
-        raise MapError(f"{where}: expected an existing file, got none") from None
-    except OSError as exc:
-        raise MapError(f"{where}: expected a readable YAML file, got {exc.strerror}") from None
-    except ValueError as exc:
-        raise MapError(f"{where}: {exc}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise MapError(f"{where}: expected a UTF-8 YAML file, got a byte that is not UTF-8 "
-                       f"at offset {exc.start}") from None
-    try:
-        data = yaml.load(text, Loader=_yaml_loader())  # noqa: S506 -- a SafeLoader
-    except yaml.YAMLError as exc:
-        raise MapError(f"{where}: expected valid YAML, got {_yaml_problem(exc)}") from None
-    except RecursionError:
-        raise MapError(f"{where}: expected valid YAML, got nesting too deep") from None
-    if not isinstance(data, dict):
-        raise MapError(
-            f"map {path}: expected a YAML mapping with image, resolution, origin..., "
-            f"got {type(data).__name__}"
-        )
-    return data
 
 
 def load_ros_yaml(path: str | Path) -> OccupancyGrid:
@@ -493,31 +380,31 @@ def load_ros_yaml(path: str | Path) -> OccupancyGrid:
     """
     p = Path(path)
     where = f"map {p}"
-    data = _read_yaml(p)
+    data = read_yaml(p)
     for key in ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"):
         if key not in data:
             raise MapError(f"{where}: expected the key {key!r} (a ROS map_server YAML), "
                            f"got a mapping without it")
     image = data["image"]
     if not isinstance(image, str) or not image:
-        raise MapError(f"{where}: expected image to be a file name, got {_show(image)}")
-    h = _positive_resolution(data["resolution"], where)
+        raise MapError(f"{where}: expected image to be a file name, got {show_value(image)}")
+    h = positive_resolution(data["resolution"], where)
     origin = data["origin"]
     try:
         if not isinstance(origin, list | tuple) or len(origin) != 3:
             raise ValueError("not a 3-vector")
-        origin = [_finite(v) for v in origin]
+        origin = [finite(v) for v in origin]
     except ValueError:
-        shown = (f"[{', '.join(_show(v) for v in origin)}]"
-                 if isinstance(origin, list) and len(origin) <= 3 else _show(origin))
+        shown = (f"[{', '.join(show_value(v) for v in origin)}]"
+                 if isinstance(origin, list) and len(origin) <= 3 else show_value(origin))
         raise MapError(f"{where}: expected origin [x, y, yaw] (3 finite numbers), "
                        f"got {shown}") from None
     negate = data["negate"]
     if negate not in (0, 1) or isinstance(negate, float):
-        raise MapError(f"{where}: expected negate 0 or 1, got {_show(negate)}")
+        raise MapError(f"{where}: expected negate 0 or 1, got {show_value(negate)}")
     mode = data.get("mode", "trinary")
     if not isinstance(mode, str) or mode.lower() not in _MODES:
-        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {_show_word(mode)}")
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {show_word(mode)}")
     occ_t, free_t = _thresholds(data["occupied_thresh"], data["free_thresh"], where)
     if origin[2] != 0:
         warnings.warn(
@@ -618,7 +505,7 @@ def load_npz(path: str | Path) -> OccupancyGrid:
 
     p = Path(path)
     where = f"map {p}"
-    _regular(p, limits.MAX_MAP_BYTES, ".npz file", where)
+    require_regular(p, limits.MAX_MAP_BYTES, ".npz file", where)
     try:
         with zipfile.ZipFile(p) as zf:
             # The sizes the archive declares, before anything is inflated (a zip bomb);
@@ -661,7 +548,7 @@ def load_npz(path: str | Path) -> OccupancyGrid:
         raise MapError(f"{where}: expected 'unknown' a bool array, got {unknown.dtype}")
     return OccupancyGrid(
         occ.astype(bool),
-        _positive_resolution(res.reshape(()).item(), where),
+        positive_resolution(res.reshape(()).item(), where),
         (origin[0].item(), origin[1].item()),
         None if unknown is None else unknown.astype(bool),
     )
