@@ -32,15 +32,20 @@ def reference_formation(formation: Formation, tracking: TrackingBounds) -> Forma
     """The formation with the reference as its root and the leader as a tracking edge.
 
     The leader's law ``u_1 = a − kp_1 e_1 − kd_1 ė_1 + w_1`` is that of a broadcast-mode
-    follower of the reference (offset 0): so in ``broadcast`` mode this tree *is* the
-    closed loop, and in ``follow`` mode it is the closed loop without the plan's
+    follower of the reference (its place is the reference): so in ``broadcast`` mode
+    this tree *is* the closed loop, and in ``follow`` mode it is the closed loop without the plan's
     acceleration entering the leader's children (:func:`certify_tracked`).
     """
     ref = _reference_name(formation)
+    # The leader's place is the reference itself (offset 0). Offsets do not enter the
+    # error dynamics (nor any radius), so the reference root is put at a distance
+    # 1 m beyond the formation's reach: every robot keeps a place of its own, as a
+    # formation requires; the certificate's offsets are the real formation's.
+    reach = float(np.linalg.norm(formation.offsets_from_leader(), axis=1).max())
     robots = []
     for r in formation.robots:
         if r.is_leader:
-            r = dataclasses.replace(r, parent=ref, offset=(0.0, 0.0), kp=tracking.kp,
+            r = dataclasses.replace(r, parent=ref, offset=(1.0 + reach, 0.0), kp=tracking.kp,
                                     kd=tracking.kd, disturbance=tracking.disturbance)
         robots.append(r)
     return Formation(robots=(Robot(name=ref), *robots), mode="broadcast",

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from formopt.commands._io import output_path, print_json
+from formopt.commands._io import atomic_output, output_path, print_json
 from formopt.commands._maps import load_inputs
 from formopt.exceptions import InfeasibleError
 
@@ -58,18 +58,22 @@ def run(args: argparse.Namespace) -> int:
         compute_s = time.perf_counter() - t0
 
     if out is not None:
-        if out.suffix.lower() == ".npz":
-            np.savez_compressed(
-                out,
-                nf=nf.values,
-                resolution=np.float64(grid.resolution_m),
-                origin=np.asarray(grid.origin_xy, dtype=float),
-            )
-        else:
-            from formopt.plot import plot_navfn, save
+        # Written under a temporary name and renamed: never half written, never replacing
+        # a file that appeared meanwhile (without --force).
+        with atomic_output(out, args.force) as tmp:
+            if out.suffix.lower() == ".npz":
+                np.savez_compressed(
+                    tmp,
+                    nf=nf.values,
+                    resolution=np.float64(grid.resolution_m),
+                    origin=np.asarray(grid.origin_xy, dtype=float),
+                )
+            else:
+                from formopt.plot import plot_navfn, save
 
-            save(plot_navfn(grid, nf.values, flo_blocked=flo_blocked, goal=nf.goal_xy,
-                            title=f"navigation function ({nf.metric}) level curves, m"), out)
+                save(plot_navfn(grid, nf.values, flo_blocked=flo_blocked, goal=nf.goal_xy,
+                                title=f"navigation function ({nf.metric}) level curves, m"),
+                     tmp)
 
     reachable = int(np.isfinite(nf.values).sum())
     if args.json:
