@@ -90,8 +90,8 @@ def movingai_scenarios(map_name: str, scen_name: str, count: int) -> list[tuple[
         data = {
             "start": start, "goal": goal, "duration_s": 200.0, "dt_s": 0.01,
             "formation": {"mode": mode, "leader_accel_max": 1.0, "robots": [
-                {"name": "lead", "body_radius": 0.2},
-                {"name": "f", "parent": "lead", "offset": [-0.3, 0.0], "kp": 4.0, "kd": 4.0,
+                {"name": "lead", "body_radius": 0.15},
+                {"name": "f", "parent": "lead", "offset": [-0.5, 0.0], "kp": 4.0, "kd": 4.0,
                  "disturbance": 0.05, "body_radius": 0.1}]},
             "planner": {"kind": "discrete", "control_period_s": 0.1, "speed_max": 1.0,
                         "kp": 1.0},
