@@ -76,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO.toml")
     p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,
                    help="override the scenario's planner kind")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="override the scenario's [disturbance] seed")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
     p.add_argument("--animate", action="store_true", help="also write an animated GIF")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -86,6 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write per-planner outputs and figures")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON on stdout")
+
+    p = sub.add_parser("sweep", help="a campaign of runs over gains, seeds, planners, maps")
+    p.add_argument("spec", metavar="SWEEP.toml")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="sweep directory (runs.csv, runs/, report.md); rerun to resume")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local Dask cluster (default: the cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="use a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--keep", action="store_true",
+                   help="also keep each run's trajectory.npz and figures")
+    p.add_argument("--force", action="store_true", help="discard a DIR made by another sweep")
+    p.add_argument("--json", action="store_true", help="print the counts as JSON on stdout")
 
     p = sub.add_parser("paper", help="reproduce the paper's Section IV example end to end")
     p.add_argument("--out", metavar="DIR", default="paper-output",

@@ -18,6 +18,7 @@ import hashlib
 import json
 import math
 import tomllib
+import weakref
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,7 @@ __all__ = [
     "write_scenario",
     "set_path",
     "vary",
+    "with_overrides",
 ]
 
 # Plain image maps need their cell size written back (other formats carry it).
@@ -45,14 +47,27 @@ _IMAGE_SUFFIXES = (".png", ".pgm", ".ppm", ".pnm", ".bmp", ".jpg", ".jpeg", ".ti
 _SHA_PREFIX = "# map cells sha256: "
 
 
+# Grids are frozen: hash each object once (a sweep hashes the same grid for every run).
+_GRID_SHA: weakref.WeakKeyDictionary[OccupancyGrid, str] = weakref.WeakKeyDictionary()
+
+
 def grid_sha256(grid: OccupancyGrid) -> str:
     """SHA-256 of a grid's content: shape, cell size, origin, occupied and unknown cells."""
+    try:
+        return _GRID_SHA[grid]
+    except (KeyError, TypeError):
+        pass
     h = hashlib.sha256()
     h.update(repr((grid.shape, float(grid.resolution_m),
                    tuple(float(v) for v in grid.origin_xy))).encode())
     h.update(np.packbits(np.ascontiguousarray(grid.occupied, dtype=bool)).tobytes())
     h.update(np.packbits(np.ascontiguousarray(grid.unknown, dtype=bool)).tobytes())
-    return h.hexdigest()
+    digest = h.hexdigest()
+    try:
+        _GRID_SHA[grid] = digest
+    except TypeError:  # not weak-referenceable: just do not cache
+        pass
+    return digest
 
 
 def _clean(value: Any) -> Any:
@@ -257,3 +272,18 @@ def vary(scenario: Scenario, changes: Mapping[str, Any], *,
         sc = _replace(sc, map_path=scenario.map_path)
     return sc
 
+
+
+def with_overrides(scenario: Scenario, *, planner: str | None = None,
+                   seed: int | None = None) -> Scenario:
+    """The scenario with ``run --planner`` / ``run --seed`` applied (``None``: unchanged).
+
+    Applied to the scenario itself, so its ``scenario.toml`` and hash say what ran.
+    """
+    if planner is not None:
+        scenario = _replace(scenario, planner=_replace(scenario.planner, kind=planner))
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ScenarioError(f"--seed: expected an integer >= 0, got {seed!r}")
+        scenario = _replace(scenario, disturbance=_replace(scenario.disturbance, seed=seed))
+    return scenario

@@ -241,6 +241,9 @@ class SimulationResult:
         ]
         goal = np.asarray(self.scenario.goal)
         ratios = [r for r in dev_ratio if r is not None]
+        from formopt import __version__
+        from formopt.scenario_io import scenario_sha256
+
         return {
             "reached_goal": bool(self.reached_goal),
             "collisions": int(self.collision_mask.sum()),
@@ -276,6 +279,11 @@ class SimulationResult:
                 "known_fraction": float(self.known.mean()) if self.known is not None else 1.0,
             },
             "ur_tolerance_m": UR_TOLERANCE_M,
+            # What reproduces the run: the version, the disturbance seed and the SHA-256
+            # of the resolved scenario.toml (formopt.scenario_io).
+            "formopt_version": __version__,
+            "seed": self.scenario.disturbance.seed,
+            "scenario_sha256": scenario_sha256(self.scenario),
             "robots": robots,
         }
 

@@ -123,17 +123,22 @@ def describe(summary: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Load, check feasibility, simulate, report; write outputs with ``--out``."""
     from formopt.scenario import load_scenario
+    from formopt.scenario_io import with_overrides, write_scenario
     from formopt.simulate import check_feasible, simulate
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_overrides(load_scenario(args.scenario), planner=args.planner,
+                              seed=getattr(args, "seed", None))
     # Fail on an infeasible scenario before creating any output directory.
     check_feasible(scenario)
-    names = FILES + (("run.gif",) if args.animate else ())
+    names = FILES + ("scenario.toml",) + (("run.gif",) if args.animate else ())
     out = output_dir(args.out, names, args.force) if args.out else None
     result = simulate(scenario, planner_kind=args.planner, progress=True)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
     written = write_outputs(out, result, summary, animate=args.animate) if out else []
+    if out:  # the resolved scenario: `formopt run DIR/scenario.toml` repeats this run
+        written.append(write_scenario(out / "scenario.toml", result.scenario))
+        record_outputs(written[-1:])
     if args.json:
         print_json(summary)
     else:
