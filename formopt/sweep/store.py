@@ -75,14 +75,20 @@ def fingerprint(keys: Sequence[str], run_ids: Iterable[str]) -> str:
     return h.hexdigest()
 
 
-def atomic_write(path: Path, data: bytes | str) -> Path:
-    """Write through a temporary file and a rename: a reader never sees half a file."""
+def atomic_write(path: Path, data: bytes | str, *, durable: bool = False) -> Path:
+    """Write through a temporary file and a rename: a reader never sees half a file.
+
+    ``durable`` also fsyncs it. A run's own files are not fsynced: a killed process still
+    leaves them whole (rename), only a power cut could lose them while their row (fsynced,
+    the commit point) survives.
+    """
     raw = data.encode("utf-8") if isinstance(data, str) else data
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "wb") as fh:
         fh.write(raw)
-        fh.flush()
-        os.fsync(fh.fileno())
+        if durable:
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
     return path
 
@@ -145,7 +151,7 @@ class Store:
         if prev is not None and self.csv.exists():
             self._load(force)
         if not self.csv.exists():
-            atomic_write(self.csv, self._line(self.header))
+            atomic_write(self.csv, self._line(self.header), durable=True)
         self.meta_data: dict[str, Any] = {"fingerprint": fp, "spec": spec}
 
     def _previous(self) -> dict[str, Any] | None:
@@ -195,7 +201,8 @@ class Store:
     def write_meta(self, **fields: Any) -> None:
         """Update ``sweep.json`` (atomically) with ``fields``."""
         self.meta_data.update(fields)
-        atomic_write(self.meta, json.dumps(self.meta_data, indent=2, allow_nan=False) + "\n")
+        atomic_write(self.meta, json.dumps(self.meta_data, indent=2, allow_nan=False) + "\n",
+                     durable=True)
         record_outputs([self.meta])
 
     def add(self, row: dict[str, Any], scenario_toml: str, summary: dict[str, Any] | None,
