@@ -69,7 +69,7 @@ def _cluster(n: int):  # noqa: ANN202 -- (cluster, client, start seconds)
 
     t0 = time.perf_counter()
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     client = Client(cluster)
     client.run(warm_up)
     return cluster, client, time.perf_counter() - t0

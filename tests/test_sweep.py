@@ -109,7 +109,7 @@ def client():
     from distributed import Client, LocalCluster
 
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     cl = Client(cluster)
     yield cl
     cl.close()
@@ -399,3 +399,15 @@ def test_resume_after_sigint_no_duplicate_no_missing_row(room):
     assert set(ids) == {r.run_id for r in expand(load_spec(spec_path))}
     assert [r["run_id"] for r in _rows(out / "runs.csv")[: len(first)]] == [
         r["run_id"] for r in first]
+
+
+def test_parquet_beside_the_csv_when_pyarrow_is_installed(room, client):
+    pytest.importorskip("pyarrow")
+    import pandas as pd
+
+    spec = load_spec(_sweep(room, '[grid]\n"formation.robots.left.kp" = [1.0, 2.0]\n'))
+    df = run_sweep(spec, room / "out", client=client, progress=False, report=False)
+    pq = pd.read_parquet(room / "out" / "runs.parquet")
+    assert list(pq.columns) == list(df.columns) == list(_rows(room / "out" / "runs.csv")[0])
+    assert sorted(pq["run_id"]) == sorted(df["run_id"])
+    assert pq["max_deviation_to_radius"].tolist() == df["max_deviation_to_radius"].tolist()

@@ -64,7 +64,7 @@ def connect(workers: int | None = None, scheduler: str | None = None,
         return
     n = workers if workers is not None else (os.cpu_count() or 1)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     cl = Client(cluster)
     try:
         cl.run(warm_up)
