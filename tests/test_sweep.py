@@ -369,7 +369,8 @@ def test_a_missing_scheduler_is_one_line_and_exit_2(room, capsys):
     assert code == 2 and "--scheduler" in capsys.readouterr().err
 
 
-def test_resume_after_sigint_no_duplicate_no_missing_row(room):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_resume_after_sigint_no_duplicate_no_missing_row(room, sig):
     spec_path = _sweep(room, '[grid]\n"formation.robots.left.kd" = [0.6, 0.8, 1.0, 1.2, 1.4, '
                              '1.6, 1.8, 2.0, 2.2, 2.4]\n')
     out = room / "out"
@@ -383,7 +384,7 @@ def test_resume_after_sigint_no_duplicate_no_missing_row(room):
             break
         time.sleep(0.05)
     assert p.poll() is None, "the sweep ended before it could be interrupted"
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err.decode()[-500:]
     first = _rows(out / "runs.csv")

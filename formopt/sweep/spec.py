@@ -121,6 +121,10 @@ class SweepSpec:
         Directory of the sweep file: ``map`` and ``formation`` values are relative to it.
     source : Path or None
         The sweep file, for messages.
+    scenario_file : str or None
+        ``scenario`` as written in the sweep file.
+    grids : dict
+        Maps loaded so far, by (absolute path, cell size): each is read once per sweep.
     """
 
     base: Scenario

@@ -146,13 +146,15 @@ class Store:
                                        f"has no sweep.json; pass --force to overwrite it")
             else:
                 self._wipe()
-        output_dir(self.out, [n for n in report_files], force)
+        output_dir(self.out, list(report_files), force)
         (self.out / "runs").mkdir(exist_ok=True)
         if prev is not None and self.csv.exists():
             self._load(force)
+        # sweep.json before runs.csv: a directory with rows always says which spec made them.
+        self.meta_data: dict[str, Any] = {**(prev or {}), "fingerprint": fp, "spec": spec}
+        self.write_meta()
         if not self.csv.exists():
             atomic_write(self.csv, self._line(self.header), durable=True)
-        self.meta_data: dict[str, Any] = {"fingerprint": fp, "spec": spec}
 
     def _previous(self) -> dict[str, Any] | None:
         if not self.meta.exists():
