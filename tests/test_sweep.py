@@ -412,3 +412,13 @@ def test_parquet_beside_the_csv_when_pyarrow_is_installed(room, client):
     assert list(pq.columns) == list(df.columns) == list(_rows(room / "out" / "runs.csv")[0])
     assert sorted(pq["run_id"]) == sorted(df["run_id"])
     assert pq["max_deviation_to_radius"].tolist() == df["max_deviation_to_radius"].tolist()
+
+
+def test_run_sweep_without_out_returns_the_rows_and_writes_nothing(room, client):
+    spec = load_spec(_sweep(room, '[grid]\n"goal" = [[5.8, 3.0], [3.6, 3.0]]\n'))
+    before = sorted(p.name for p in room.iterdir())
+    df = run_sweep(spec, None, client=client, progress=False)
+    assert sorted(p.name for p in room.iterdir()) == before
+    assert list(df.columns) == columns(spec.keys, ["leader", "left", "right"])
+    assert df.set_index("goal")["status"].to_dict() == {"[5.8, 3.0]": "ok",
+                                                         "[3.6, 3.0]": "infeasible"}

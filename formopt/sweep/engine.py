@@ -7,6 +7,7 @@ they finish, and records each one (:class:`formopt.sweep.store.Store`) before th
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import sys
@@ -75,7 +76,9 @@ def connect(workers: int | None = None, scheduler: str | None = None,
 
 
 def _row(run: Run, keys: tuple[str, ...], res: dict[str, Any]) -> dict[str, Any]:
-    row: dict[str, Any] = {"run_id": run.run_id, **dict(run.values), "repeat": run.repeat,
+    # A list value (a goal, say) as JSON text, as in runs.csv: hashable, groupable.
+    values = {k: json.dumps(v) if isinstance(v, list | dict) else v for k, v in run.values}
+    row: dict[str, Any] = {"run_id": run.run_id, **values, "repeat": run.repeat,
                            "seed": run.seed, "status": res["status"],
                            "message": res["message"]}
     if res["summary"] is not None:
