@@ -70,6 +70,8 @@ def _figure(df: Any, key: str, path: Path) -> Path:
             s = part.groupby(key, sort=True)[col].agg(agg)
             x = s.index.to_numpy() if numeric else [str(v) for v in s.index]
             ax.plot(x, s.to_numpy(dtype=float), "o-", label=name or None)
+        if col == "success":
+            ax.set_ylim(-0.05, 1.05)
         if col == "max_deviation_to_radius":
             ax.axhline(1.0, color="red", lw=0.8, ls="--", label="certified bound")
         ax.set_xlabel(key)
