@@ -20,9 +20,9 @@ checks that no row is missing or doubled and prints the report's worst
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
-import logging
 import os
 import signal
 import statistics
@@ -62,17 +62,13 @@ def write_inputs(d: Path, runs: int, duration_s: float) -> Path:
     return spec
 
 
-def _cluster(n: int):  # noqa: ANN202 -- (cluster, client, start seconds)
-    from distributed import Client, LocalCluster
-
-    from formopt.sweep.worker import warm_up
+def _cluster(stack: contextlib.ExitStack, n: int) -> tuple[object, float]:
+    """The engine's own LocalCluster of ``n`` workers (as ``formopt sweep`` makes it)."""
+    from formopt.sweep import connect
 
     t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
-    client = Client(cluster)
-    client.run(warm_up)
-    return cluster, client, time.perf_counter() - t0
+    client = stack.enter_context(connect(workers=n))
+    return client, time.perf_counter() - t0
 
 
 def speed(runs: int, duration_s: float, repeat: int) -> None:
@@ -86,8 +82,9 @@ def speed(runs: int, duration_s: float, repeat: int) -> None:
     plan = expand(spec)
     scenarios = [scenario_from_toml(r.scenario_toml) for r in plan]
     simulate(scenarios[0])  # warm-up: imports, numba cache
-    clusters = {n: _cluster(n) for n in (1, 2)}
-    for n, (_, client, _) in clusters.items():
+    stack = contextlib.ExitStack()
+    clusters = {n: _cluster(stack, n) for n in (1, 2)}
+    for n, (client, _) in clusters.items():
         # One throwaway run per worker so both configurations start equally warm.
         client.gather([client.submit(simulate, scenarios[0], pure=False) for _ in range(n)])
     from formopt.sweep.worker import run_task
@@ -105,7 +102,7 @@ def speed(runs: int, duration_s: float, repeat: int) -> None:
         for r in plan:
             run_task(r.task())
         task.append(time.perf_counter() - t0)
-        for n, (_, client, _) in clusters.items():
+        for n, (client, _) in clusters.items():
             c0, t0 = time.process_time(), time.perf_counter()
             df = run_sweep(spec, tmp / f"out{n}-{k}", client=client, progress=False,
                            report=False)
@@ -113,12 +110,10 @@ def speed(runs: int, duration_s: float, repeat: int) -> None:
             if n == 1:
                 cpu.append(time.process_time() - c0)  # client + in-process scheduler
             assert (df["status"] == "ok").all(), df["message"].dropna().unique()
-    for _, (cluster, client, _) in clusters.items():
-        client.close()
-        cluster.close()
+    stack.close()
     med = statistics.median
     d, t1, t2 = med(direct), med(sweep[1]), med(sweep[2])
-    s1, s2 = clusters[1][2], clusters[2][2]
+    s1, s2 = clusters[1][1], clusters[2][1]
     print(f"{runs} runs of {duration_s:g} s simulated; cores {os.cpu_count()}; load average "
           f"{os.getloadavg()[0]:.1f}; medians of {repeat} interleaved rounds")
     print(f"direct simulate loop       {d:8.2f} s  ({d / runs * 1e3:.0f} ms/run) "

@@ -63,9 +63,15 @@ def connect(workers: int | None = None, scheduler: str | None = None,
         finally:
             cl.close()
         return
+    import dask
+
     n = workers if workers is not None else (os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    # Hand every task to a worker at once: by default the scheduler feeds a worker its
+    # next run only when one finishes, a round trip through this (often busy) process
+    # per run. Runs are alike, and work stealing still rebalances between workers.
+    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     cl = Client(cluster)
     try:
         cl.run(warm_up)
