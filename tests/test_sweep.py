@@ -369,10 +369,13 @@ def test_a_missing_scheduler_is_one_line_and_exit_2(room, capsys):
     assert code == 2 and "--scheduler" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+N_RESUME = 16  # runs of the interrupted sweep: enough that it is still running at row 2
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_resume_after_sigint_no_duplicate_no_missing_row(room, sig):
-    spec_path = _sweep(room, '[grid]\n"formation.robots.left.kd" = [0.6, 0.8, 1.0, 1.2, 1.4, '
-                             '1.6, 1.8, 2.0, 2.2, 2.4]\n')
+    kds = [round(0.6 + 0.2 * k, 1) for k in range(N_RESUME)]
+    spec_path = _sweep(room, f'[grid]\n"formation.robots.left.kd" = {kds}\n')
     out = room / "out"
     cmd = [*FORMOPT, "sweep", str(spec_path), "--out", str(out), "--workers", "1"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -388,15 +391,15 @@ def test_resume_after_sigint_no_duplicate_no_missing_row(room, sig):
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err.decode()[-500:]
     first = _rows(out / "runs.csv")
-    assert 2 <= len(first) < 10
+    assert 2 <= len(first) < N_RESUME
     assert (out / "runs.csv").read_bytes().endswith(b"\n")
 
     res = subprocess.run([*cmd, "--json"], env=env, capture_output=True, timeout=300)
     assert res.returncode == 0, res.stderr.decode()[-500:]
     got = json.loads(res.stdout)
-    assert got["skipped"] == len(first) and got["runs"] == 10 and got["ok"] == 10
+    assert got["skipped"] == len(first) and got["runs"] == got["ok"] == N_RESUME
     ids = [r["run_id"] for r in _rows(out / "runs.csv")]
-    assert len(ids) == len(set(ids)) == 10
+    assert len(ids) == len(set(ids)) == N_RESUME
     assert set(ids) == {r.run_id for r in expand(load_spec(spec_path))}
     assert [r["run_id"] for r in _rows(out / "runs.csv")[: len(first)]] == [
         r["run_id"] for r in first]
