@@ -231,9 +231,10 @@ def test_local_cluster_sweep_files_columns_and_resume(room, client):
     # Both workers ran, and each loaded the map at most once for its four or so runs.
     from formopt.sweep.worker import map_loads
 
-    loads = client.run(map_loads)
-    assert sum(len(v) for v in loads.values()) <= 2
-    assert all(len(v) <= 1 for v in loads.values())
+    here = str((room / "room.npz").resolve())
+    loads = [[p for p in v if p == here] for v in client.run(map_loads).values()]
+    assert 1 <= sum(len(v) for v in loads) <= 2
+    assert all(len(v) <= 1 for v in loads)
 
     rows = _rows(out / "runs.csv")
     header = list(rows[0])
@@ -425,3 +426,33 @@ def test_run_sweep_without_out_returns_the_rows_and_writes_nothing(room, client)
     assert list(df.columns) == columns(spec.keys, ["leader", "left", "right"])
     assert df.set_index("goal")["status"].to_dict() == {"[5.8, 3.0]": "ok",
                                                          "[3.6, 3.0]": "infeasible"}
+
+
+def test_a_lost_worker_loses_no_row_and_doubles_none(room):
+    import threading
+
+    from formopt.sweep import connect
+
+    kds = [round(0.6 + 0.2 * k, 1) for k in range(12)]
+    spec = load_spec(_sweep(room, f'[grid]\n"formation.robots.left.kd" = {kds}\n'))
+    out = room / "out"
+    done: dict[str, object] = {}
+    with connect(workers=2) as cl:
+        pids = list(cl.run(os.getpid).values())
+        th = threading.Thread(target=lambda: done.update(
+            df=run_sweep(spec, out, client=cl, progress=False, report=False)))
+        th.start()
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (
+                (out / "runs.csv").exists() and len(_rows(out / "runs.csv")) >= 1):
+            time.sleep(0.02)
+        at_kill = len(_rows(out / "runs.csv"))
+        os.kill(pids[0], signal.SIGKILL)  # a worker process this test started
+        th.join(timeout=300)
+    assert at_kill < 12, "the sweep ended before the worker was killed"
+    assert "df" in done and len(done["df"]) == 12
+    rows = _rows(out / "runs.csv")
+    ids = [r["run_id"] for r in rows]
+    assert len(ids) == len(set(ids)) == 12
+    assert set(ids) == {r.run_id for r in expand(spec)}
+    assert {r["status"] for r in rows} == {"ok"}
