@@ -25,6 +25,9 @@ EXAMPLES = ("paper", "u_trap", "narrow_passage", "sensing_clutter", "unicycle",
             "turtlebot3_world")
 # Wall-clock fields: everything else in the summary is a function of the inputs.
 TIMING_KEYS = {"solve_ms", "wall_s", "realtime_factor"}
+# Provenance added after the goldens (issue 11); the scenario hash covers the map's
+# absolute path, so it differs between checkouts. tests/test_sweep.py checks them.
+PROVENANCE_KEYS = {"formopt_version", "seed", "scenario_sha256"}
 # report.md lines that carry wall-clock numbers.
 _TIMED = re.compile(r"^(Written by |\| planner solve time|\| simulated / wall time|"
                     r"\| (certify|flo|navfn|simulate|simulate_worst), s \|)")
@@ -44,7 +47,7 @@ def run_fields(name: str) -> dict[str, Any]:
     """``formopt run examples/NAME.toml --json`` without its timing fields."""
     summary = json.loads(_cli(["run", str(ROOT / "examples" / f"{name}.toml"), "--json"]))
     summary.pop("scenario", None)  # the path as given, not an output of the run
-    return {k: v for k, v in summary.items() if k not in TIMING_KEYS}
+    return {k: v for k, v in summary.items() if k not in TIMING_KEYS | PROVENANCE_KEYS}
 
 
 def paper_fields() -> dict[str, Any]:
