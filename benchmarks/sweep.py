@@ -91,22 +91,27 @@ def speed(runs: int, duration_s: float, repeat: int) -> None:
 
     run_task(plan[0].task())
     direct, sweep, cpu, task = [], {1: [], 2: []}, [], []
+    direct_cpu: list[float] = []
+    worker_cpu: dict[int, list[float]] = {1: [], 2: []}
     # Rounds interleave the three, so a change in the machine's load hits all of them.
     for k in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         for sc in scenarios:
             simulate(sc).summary()
         direct.append(time.perf_counter() - t0)
+        direct_cpu.append(time.process_time() - c0)
         # What a worker executes per run, here in-process: parse, map cache, simulate.
         t0 = time.perf_counter()
         for r in plan:
             run_task(r.task())
         task.append(time.perf_counter() - t0)
         for n, (client, _) in clusters.items():
+            w0 = sum(client.run(time.process_time).values())
             c0, t0 = time.process_time(), time.perf_counter()
             df = run_sweep(spec, tmp / f"out{n}-{k}", client=client, progress=False,
                            report=False)
             sweep[n].append(time.perf_counter() - t0)
+            worker_cpu[n].append(sum(client.run(time.process_time).values()) - w0)
             if n == 1:
                 cpu.append(time.process_time() - c0)  # client + in-process scheduler
             assert (df["status"] == "ok").all(), df["message"].dropna().unique()
@@ -128,6 +133,13 @@ def speed(runs: int, duration_s: float, repeat: int) -> None:
           f"with cluster start {100 * ((t1 + s1) / d - 1):.1f} %")
     print(f"worker's task vs simulate {100 * (med(task) / d - 1):7.1f} %  (run_task in this "
           f"process, rounds {[round(x, 2) for x in task]})")
+    cpu_over = (med(worker_cpu[1]) + med(cpu)) / med(direct_cpu) - 1
+    print(f"CPU overhead per run       {100 * cpu_over:7.1f} %  (worker + client CPU seconds "
+          f"of the 1-worker sweep vs the direct loop's; independent of the machine's load)")
+    for n in (1, 2):
+        share = med([w / t for w, t in zip(worker_cpu[n], sweep[n], strict=True)])
+        print(f"CPU the {n} worker(s) got    {share:8.2f} cores of {n} (the rest went to other "
+              f"processes on this machine)")
     print(f"client CPU per run         {med(cpu) / runs * 1e3:8.1f} ms = "
           f"{100 * med(cpu) / d:.1f} % of a direct run (scheduler, files, rows)")
 

@@ -69,7 +69,9 @@ def connect(workers: int | None = None, scheduler: str | None = None,
     # Hand every task to a worker at once: by default the scheduler feeds a worker its
     # next run only when one finishes, a round trip through this (often busy) process
     # per run. Runs are alike, and work stealing still rebalances between workers.
-    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+    # No statistical profiler in the workers: it samples the run's stack every 10 ms.
+    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf"),
+                          "distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
     cl = Client(cluster)
