@@ -133,9 +133,6 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path | None = None, *,
     pandas.DataFrame
         Columns as ``runs.csv``: every run of the sweep (including skipped ones).
     """
-    import pandas as pd
-    from tqdm import tqdm
-
     from formopt.sweep import report as rep
 
     t0 = time.perf_counter()
@@ -153,11 +150,30 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path | None = None, *,
     outcome.counts["runs"] = len(runs)
 
     store = None
-    rows: dict[str, dict[str, Any]] = {}
     if out is not None:
         store = Store(Path(out), header, spec.to_dict(),
                       fingerprint(keys, [r.run_id for r in runs]), force=force,
                       report_files=rep.report_files(keys))
+    try:
+        return _run(runs, keys, header, store, outcome, t0, workers=workers,
+                    scheduler=scheduler, client=client, keep=keep, progress=progress,
+                    report=report)
+    finally:
+        if store is not None:
+            store.close()
+
+
+def _run(runs: list[Run], keys: tuple[str, ...], header: list[str], store: Store | None,
+         outcome: SweepOutcome, t0: float, *, workers: int | None, scheduler: str | None,
+         client: Any, keep: bool, progress: bool, report: bool) -> Any:
+    """Submit what is not done, record results as they come, then the files of the end."""
+    import pandas as pd
+    from tqdm import tqdm
+
+    from formopt.sweep import report as rep
+
+    rows: dict[str, dict[str, Any]] = {}
+    if store is not None:
         store.write_meta(formopt_version=_version(), started=_now(), ended=None,
                          runs=len(runs))
     done = set(store.done) if store is not None else set()
@@ -219,6 +235,8 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path | None = None, *,
         record_outputs(written)
         store.write_meta(ended=_now(), counts=outcome.to_dict())
     return df
+
+
 
 
 def _parquet(df: Any, path: Path) -> Path | None:

@@ -10,6 +10,7 @@ leaves half a row (a torn last line is cut on the next start), and no row is wri
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
@@ -19,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from formopt.commands._io import output_dir, record_outputs
+from formopt.commands._io import output_dir, record_outputs, to_json
 from formopt.exceptions import FormoptError
 
 __all__ = ["SUMMARY_COLUMNS", "ROBOT_FIELDS", "columns", "flatten", "fingerprint", "Store",
@@ -29,10 +30,11 @@ __all__ = ["SUMMARY_COLUMNS", "ROBOT_FIELDS", "columns", "flatten", "fingerprint
 SUMMARY_COLUMNS = (
     "reached_goal", "collisions", "ur_violations", "min_clearance_m", "time_to_goal_s",
     "path_length_m", "solve_ms_median", "solve_ms_p95", "max_deviation_to_radius", "wall_s",
-    "solve_ms_max", "planner", "fallbacks", "actuator_violations", "final_distance_to_goal_m",
-    "final_value", "steps", "control_steps", "simulated_s", "realtime_factor", "mode",
-    "disturbance", "robot_model", "certify_method", "sensor_range_m", "sensor_scans",
-    "sensor_known_fraction", "ur_tolerance_m", "formopt_version", "scenario_sha256",
+    "robot_collisions", "min_robot_gap_m", "solve_ms_max", "planner", "fallbacks",
+    "actuator_violations", "final_distance_to_goal_m", "final_value", "steps",
+    "control_steps", "simulated_s", "realtime_factor", "mode", "disturbance", "robot_model",
+    "certify_method", "sensor_range_m", "sensor_scans", "sensor_known_fraction",
+    "ur_tolerance_m", "formopt_version", "scenario_sha256",
 )
 ROBOT_FIELDS = ("certified_radius_m", "max_deviation_m", "deviation_to_radius",
                 "min_clearance_m", "collisions", "ur_violations", "actuator_violations")
@@ -128,6 +130,40 @@ class Store:
         self.csv = self.out / "runs.csv"
         self.meta = self.out / "sweep.json"
         self.done: dict[str, dict[str, str]] = {}
+        self._lock_fd: int | None = None
+        self._lock()
+        try:
+            self._open(header, spec, fp, force, report_files)
+        except BaseException:
+            self.close()
+            raise
+
+    def _lock(self) -> None:
+        """Create DIR and hold an exclusive flock on it: one writer, or rows could double."""
+        if self.out.exists() and not self.out.is_dir():
+            raise FormoptError(f"--out: {self.out} exists and is not a directory")
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.out, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError as exc:
+            raise FormoptError(f"--out: cannot create directory {self.out} "
+                               f"({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise FormoptError(f"--out: {self.out} is being written by another formopt "
+                               f"process; wait for it or choose another folder") from None
+        self._lock_fd = fd
+
+    def close(self) -> None:
+        """Release the directory (idempotent)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the descriptor releases the flock
+            self._lock_fd = None
+
+    def _open(self, header: list[str], spec: dict[str, Any], fp: str, force: bool,
+              report_files: Sequence[str]) -> None:
         prev = self._previous()
         if prev is not None and prev.get("fingerprint") != fp:
             if not force:
@@ -203,8 +239,7 @@ class Store:
     def write_meta(self, **fields: Any) -> None:
         """Update ``sweep.json`` (atomically) with ``fields``."""
         self.meta_data.update(fields)
-        atomic_write(self.meta, json.dumps(self.meta_data, indent=2, allow_nan=False) + "\n",
-                     durable=True)
+        atomic_write(self.meta, to_json(self.meta_data), durable=True)
         record_outputs([self.meta])
 
     def add(self, row: dict[str, Any], scenario_toml: str, summary: dict[str, Any] | None,
@@ -217,8 +252,7 @@ class Store:
         d.mkdir(parents=True, exist_ok=True)
         written = [atomic_write(d / "scenario.toml", scenario_toml)]
         if summary is not None:
-            written.append(atomic_write(
-                d / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n"))
+            written.append(atomic_write(d / "summary.json", to_json(summary)))
         written += [atomic_write(d / name, data) for name, data in files.items()]
         record_outputs(written)
         line = self._line([row.get(c) for c in self.header]).encode("utf-8")
