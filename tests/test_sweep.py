@@ -456,3 +456,17 @@ def test_a_lost_worker_loses_no_row_and_doubles_none(room):
     assert len(ids) == len(set(ids)) == 12
     assert set(ids) == {r.run_id for r in expand(spec)}
     assert {r["status"] for r in rows} == {"ok"}
+
+
+def test_two_sweeps_never_write_one_directory_at_once(room):
+    from formopt.exceptions import FormoptError
+    from formopt.sweep.store import Store
+
+    header = columns((), ["leader"])
+    first = Store(room / "out", header, {}, "fp", force=False)
+    try:
+        with pytest.raises(FormoptError, match="another formopt process"):
+            Store(room / "out", header, {}, "fp", force=False)
+    finally:
+        first.close()
+    Store(room / "out", header, {}, "fp", force=False).close()  # free again
