@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -162,3 +164,17 @@ def test_sampled_unicycles_with_force_limits_are_refused():
     sc = _scenario("broadcast", "worst", K1=0.0, controller={"period_s": 0.05}, robot=robot)
     with pytest.raises(InfeasibleError, match="certified for continuous feedback only"):
         simulate(sc)
+
+
+def test_resolved_scenario_keeps_the_controller_period_and_leader_gains():
+    from test_tracking import _scenario
+
+    from formopt.scenario_io import scenario_from_toml, scenario_to_toml
+
+    sc = _scenario("broadcast", "worst", K1=0.05, controller={"period_s": 0.05})
+    sc = dataclasses.replace(sc, formation=dataclasses.replace(sc.formation, robots=(
+        dataclasses.replace(sc.formation.robots[0], kp=6.0, kd=4.0),
+        *sc.formation.robots[1:])))
+    back = scenario_from_toml(scenario_to_toml(sc), grid=sc.grid)
+    assert back.controller_period_s == 0.05
+    assert (back.formation.leader.kp, back.formation.leader.kd) == (6.0, 4.0)
