@@ -87,12 +87,13 @@ def movingai_scenarios(map_name: str, scen_name: str, count: int) -> list[tuple[
         start = grid.cell_center(top - sy, sx).tolist()
         goal = grid.cell_center(top - gy, gx).tolist()
         mode = "follow" if k % 2 else "broadcast"
+        spacing = -0.8 if k % 2 else -0.5  # follow: the a_max channel widens the regions
         data = {
             "start": start, "goal": goal, "duration_s": 200.0, "dt_s": 0.01,
             "formation": {"mode": mode, "leader_accel_max": 1.0, "robots": [
                 {"name": "lead", "body_radius": 0.15},
-                {"name": "f", "parent": "lead", "offset": [-0.5, 0.0], "kp": 4.0, "kd": 4.0,
-                 "disturbance": 0.05, "body_radius": 0.1}]},
+                {"name": "f", "parent": "lead", "offset": [spacing, 0.0], "kp": 4.0,
+                 "kd": 4.0, "disturbance": 0.05, "body_radius": 0.1}]},
             "planner": {"kind": "discrete", "control_period_s": 0.1, "speed_max": 1.0,
                         "kp": 1.0},
         }
