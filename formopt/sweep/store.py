@@ -31,7 +31,7 @@ SUMMARY_COLUMNS = (
     "reached_goal", "collisions", "ur_violations", "min_clearance_m", "time_to_goal_s",
     "path_length_m", "solve_ms_median", "solve_ms_p95", "max_deviation_to_radius", "wall_s",
     "robot_collisions", "min_robot_gap_m", "solve_ms_max", "planner", "fallbacks",
-    "actuator_violations", "final_distance_to_goal_m", "final_value", "steps",
+    "actuator_violations", "tube_violations", "final_distance_to_goal_m", "final_value", "steps",
     "control_steps", "simulated_s", "realtime_factor", "mode", "disturbance", "robot_model",
     "certify_method", "sensor_range_m", "sensor_scans", "sensor_known_fraction",
     "ur_tolerance_m", "formopt_version", "scenario_sha256",
