@@ -24,7 +24,7 @@ import numpy as np
 from formopt.flo import Disc, leader_obstacles
 from formopt.grid import load_map
 from formopt.navfn import navigation_function
-from formopt.planner import CellNavigation, PlannerConfig, make_planner, rollout
+from formopt.planner import PlannerConfig, cell_interpolant, make_planner, rollout
 
 MAP = Path("/work/shared/data/ros/turtlebot3_world/map.yaml")
 
@@ -34,7 +34,7 @@ def setup():
     flo = leader_obstacles(grid, [Disc((0.0, 0.0), 0.15)])
     start, goal = (-1.975, 0.025), (2.0, 0.0)
     nf = navigation_function(grid, goal, free=flo.free)
-    g = CellNavigation.build(nf, flo).max_gradient_norm()
+    g = cell_interpolant(nf, flo).max_gradient_norm()
     # The largest kp the consistency check allows, with 1 % to spare.
     kp = 0.99 * 2 * 0.5 / g
     return flo, nf, start, goal, dict(accel_max=0.5, speed_max=0.5, kp=kp)
@@ -49,11 +49,11 @@ def loop_best(planner, position, velocity) -> float:
     x0, y0 = prob.origin_xy
     rows, cols = cells.valid.shape
     a, dt, hk = cfg.accel_max, cfg.control_period_s, 0.5 * cfg.kp
-    accel, durations = planner.candidates(velocity)
-    trusted = planner._trusted(position, velocity, len(accel))
+    accel, durations = planner.window.candidates(velocity)
+    trusted = planner.window.trusted(position, velocity, len(accel))
     vx0, vy0 = float(velocity[0]), float(velocity[1])
     reach = math.hypot(vx0, vy0) * dt + 0.5 * a * dt * dt
-    glo, ghi = prob._gradient_boxes(position, reach + 2e-9 * h)
+    glo, ghi = prob.gradient_boxes(position, reach + 2e-9 * h)
 
     def support(wx, wy):
         best = -math.inf if len(glo) else 0.0

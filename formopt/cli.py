@@ -14,6 +14,7 @@ import warnings
 from collections.abc import Sequence
 
 from formopt.exceptions import FormoptError
+from formopt.planner.config import KINDS as PLANNER_KINDS
 
 __all__ = ["main", "build_parser"]
 
@@ -74,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="simulate a scenario in closed loop")
     p.add_argument("scenario", metavar="SCENARIO.toml")
-    p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,
+    p.add_argument("--planner", choices=PLANNER_KINDS, default=None,
                    help="override the scenario's planner kind")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
     p.add_argument("--animate", action="store_true", help="also write an animated GIF")

@@ -29,7 +29,8 @@ from formopt._octile import _changed_cells, _octile_state, _octile_update, _to_m
 from formopt.exceptions import InfeasibleError, MapError
 from formopt.grid import OccupancyGrid
 
-__all__ = ["NavigationFunction", "navigation_function", "octile_distance", "warm_up", "METRICS"]
+__all__ = ["CellInterpolant", "NavigationFunction", "navigation_function", "octile_distance",
+           "warm_up", "METRICS"]
 
 METRICS = ("octile", "euclidean")
 
@@ -209,36 +210,35 @@ class NavigationFunction:
     def corners(self) -> np.ndarray:
         """Values at the SW, SE, NW, NE corners of every cell, (4, rows, cols), m.
 
-        The interpolant is bilinear in each cell through these. At a grid vertex a
-        reachable cell takes the mean of the reachable cells sharing that vertex, except
-        when only it and its diagonal opposite are reachable there (a pinch the path may
-        not cut): then its own value. Edge-adjacent reachable cells thus agree along
-        their shared edge (continuity), and values never mix across a wall. Other cells
-        use the vertex means of :attr:`filled`.
+        The interpolant is bilinear in each cell through these. On the reachable cells
+        they are :class:`CellInterpolant`'s corners (vertex means over the reachable
+        cells linked around the vertex, pinches kept apart); other cells use the vertex
+        means of :attr:`filled`.
         """
-        vals = self.values
-        ok = np.isfinite(vals)
-        p = np.pad(np.where(ok, vals, np.nan), 1, constant_values=np.nan)
-        # vertex (i, j) touches cells SW = (i-1, j-1), SE = (i-1, j), NW = (i, j-1), NE = (i, j)
-        sw, se, nw, ne = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
-        quad = np.stack([sw, se, nw, ne])
-        count = np.isfinite(quad).sum(axis=0)
-        with np.errstate(invalid="ignore"):
-            mean = np.nansum(quad, axis=0) / count
-        fin = np.isfinite(quad)
-        pinch_a = fin[0] & fin[3] & ~fin[1] & ~fin[2]  # SW and NE only
-        pinch_b = fin[1] & fin[2] & ~fin[0] & ~fin[3]  # SE and NW only
-        at_sw = np.where(pinch_a, ne, mean)[:-1, :-1]  # a cell is the NE cell of its SW vertex
-        at_se = np.where(pinch_b, nw, mean)[:-1, 1:]
-        at_nw = np.where(pinch_b, se, mean)[1:, :-1]
-        at_ne = np.where(pinch_a, sw, mean)[1:, 1:]
-        reach = np.stack([at_sw, at_se, at_nw, at_ne])
+        ok = np.isfinite(self.values)
+        reach, _ = _vertex_corners(self.values, ok)
         fp = np.pad(self.filled, 1, mode="edge")
         fmean = 0.25 * (fp[:-1, :-1] + fp[:-1, 1:] + fp[1:, :-1] + fp[1:, 1:])
         other = np.stack([fmean[:-1, :-1], fmean[:-1, 1:], fmean[1:, :-1], fmean[1:, 1:]])
         out = np.where(ok, reach, other)
         out.setflags(write=False)
         return out
+
+    def restricted(self, free: np.ndarray | None = None) -> CellInterpolant:
+        """The interpolant on the reachable cells that are also ``free`` (e.g. the FLO's).
+
+        This is the function the leader's planner scores and bounds (``V``'s NF part):
+        ``inf`` outside those cells, with exact per-cell gradient bounds.
+        """
+        valid = np.isfinite(self.values) & self.free
+        if free is not None:
+            free = np.asarray(free, dtype=bool)
+            if free.shape != self.shape:
+                raise InfeasibleError(
+                    f"planner: expected the NF on the FLO's grid {free.shape}, got {self.shape}"
+                )
+            valid &= free
+        return CellInterpolant.build(self.values, valid, self.resolution_m, self.origin_xy)
 
     def _locate(self, xy: np.ndarray):
         xy = np.asarray(xy, dtype=float)
@@ -303,16 +303,7 @@ class NavigationFunction:
 
     @cached_property
     def _max_gradient_norm(self) -> float:
-        ok = np.isfinite(self.values)
-        if not ok.any():
-            return 0.0
-        f00, f10, f01, f11 = (c[ok] for c in self.corners)
-        h = self.resolution_m
-        dx_bot, dx_top = (f10 - f00) / h, (f11 - f01) / h
-        dy_left, dy_right = (f01 - f00) / h, (f11 - f10) / h
-        norms = [np.hypot(dx_bot, dy_left), np.hypot(dx_bot, dy_right),
-                 np.hypot(dx_top, dy_left), np.hypot(dx_top, dy_right)]
-        return float(np.max(np.maximum.reduce(norms)))
+        return self.restricted().max_gradient_norm()
 
     # --- incremental update -------------------------------------------------------
     def update(
@@ -416,3 +407,120 @@ def navigation_function(
         values, (float(goal[0]), float(goal[1])), metric, grid.resolution_m, grid.origin_xy,
         free, state,
     )
+
+
+def _vertex_corners(values: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corner values of the valid cells (NaN elsewhere) and the vertex means.
+
+    At a grid vertex a valid cell takes the mean of the valid cells sharing that vertex,
+    except when only it and its diagonal opposite are valid there (a pinch the path may
+    not cut): then its own value. Edge-adjacent valid cells thus agree along their
+    shared edge (continuity), and values never mix across a wall. Returns
+    ``(corners (4, rows, cols), mean (rows + 1, cols + 1))``.
+    """
+    vals = np.where(valid, np.asarray(values, dtype=float), np.nan)
+    p = np.pad(vals, 1, constant_values=np.nan)
+    # vertex (i, j) touches cells SW = (i-1, j-1), SE = (i-1, j), NW = (i, j-1), NE = (i, j)
+    sw, se, nw, ne = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    quad = np.stack([sw, se, nw, ne])
+    fin = np.isfinite(quad)
+    count = fin.sum(axis=0)
+    mean = np.where(count > 0, np.nansum(quad, axis=0) / np.maximum(count, 1), np.nan)
+    pinch_a = fin[0] & fin[3] & ~fin[1] & ~fin[2]  # SW and NE only
+    pinch_b = fin[1] & fin[2] & ~fin[0] & ~fin[3]  # SE and NW only
+    at_sw = np.where(pinch_a, ne, mean)[:-1, :-1]  # a cell is the NE cell of its SW vertex
+    at_se = np.where(pinch_b, nw, mean)[:-1, 1:]
+    at_nw = np.where(pinch_b, se, mean)[1:, :-1]
+    at_ne = np.where(pinch_a, sw, mean)[1:, 1:]
+    corners = np.where(valid, np.stack([at_sw, at_se, at_nw, at_ne]), np.nan)
+    return corners, mean
+
+
+@dataclass(frozen=True, eq=False)
+class CellInterpolant:
+    """The NF as a bilinear function on every valid cell (``inf`` elsewhere).
+
+    The one bilinear interpolant of the navigation function: :meth:`NavigationFunction.value`
+    is it on the reachable cells, and the planner scores and bounds ``V`` with it on the
+    cells also free in the FLO (:meth:`NavigationFunction.restricted`).
+
+    Attributes
+    ----------
+    corners : float (4, rows, cols)
+        Values at the SW, SE, NW, NE corners of each cell (NaN on invalid cells).
+    grad_lo, grad_hi : float (2, rows, cols)
+        ``∇NF`` over a cell lies in ``[grad_lo, grad_hi]`` (component-wise; on a cell
+        ``∂/∂x`` is affine in y only and ``∂/∂y`` in x only, so these are exact).
+    valid : bool (rows, cols)
+        Cells where the function is defined.
+    resolution_m, origin_xy : geometry of the grid
+    vertex_values : float (rows + 1, cols + 1)
+        Mean corner value at each grid vertex, filled where no valid cell meets it
+        (nearest known vertex plus the distance to it): smooth data for an NLP.
+    """
+
+    corners: np.ndarray
+    grad_lo: np.ndarray
+    grad_hi: np.ndarray
+    valid: np.ndarray
+    resolution_m: float
+    origin_xy: tuple[float, float]
+    vertex_values: np.ndarray
+
+    @classmethod
+    def build(cls, values: np.ndarray, valid: np.ndarray, resolution_m: float,
+              origin_xy: tuple[float, float]) -> CellInterpolant:
+        """Build from cell values (m) and the mask of cells where they hold."""
+        from scipy import ndimage
+
+        valid = np.asarray(valid, dtype=bool) & np.isfinite(np.asarray(values, dtype=float))
+        h = float(resolution_m)
+        corners, mean = _vertex_corners(values, valid)
+        f00, f10, f01, f11 = corners
+        dx_bot, dx_top = (f10 - f00) / h, (f11 - f01) / h
+        dy_left, dy_right = (f01 - f00) / h, (f11 - f10) / h
+        lo = np.stack([np.minimum(dx_bot, dx_top), np.minimum(dy_left, dy_right)])
+        hi = np.stack([np.maximum(dx_bot, dx_top), np.maximum(dy_left, dy_right)])
+        known = np.isfinite(mean)
+        if known.any():
+            dist, (ri, ci) = ndimage.distance_transform_edt(~known, return_indices=True)
+            vertex = mean[ri, ci] + dist * h
+        else:
+            vertex = np.zeros_like(mean)
+        for arr in (corners, lo, hi, valid, vertex):
+            arr.setflags(write=False)
+        return cls(corners, lo, hi, valid, h, (float(origin_xy[0]), float(origin_xy[1])),
+                   vertex)
+
+    def vertex_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """x and y of the grid vertices, m (knots of :attr:`vertex_values`)."""
+        rows, cols = self.valid.shape
+        h = self.resolution_m
+        return (self.origin_xy[0] + h * np.arange(cols + 1),
+                self.origin_xy[1] + h * np.arange(rows + 1))
+
+    def max_gradient_norm(self) -> float:
+        """Exact ``max‖∇NF‖`` over the valid cells (a convex norm peaks at a corner)."""
+        if not self.valid.any():
+            return 0.0
+        gx = np.maximum(np.abs(self.grad_lo[0]), np.abs(self.grad_hi[0]))
+        gy = np.maximum(np.abs(self.grad_lo[1]), np.abs(self.grad_hi[1]))
+        return float(np.nanmax(np.hypot(gx, gy)))
+
+    def value(self, xy: np.ndarray) -> np.ndarray:
+        """NF at points ``xy`` (..., 2); ``inf`` outside valid cells."""
+        xy = np.asarray(xy, dtype=float)
+        h = self.resolution_m
+        fx = (xy[..., 0] - self.origin_xy[0]) / h
+        fy = (xy[..., 1] - self.origin_xy[1]) / h
+        rows, cols = self.valid.shape
+        ok = np.isfinite(fx) & np.isfinite(fy)
+        col = np.floor(np.where(ok, fx, -1)).astype(np.int64)
+        row = np.floor(np.where(ok, fy, -1)).astype(np.int64)
+        inside = ok & (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        rr, cc = np.where(inside, row, 0), np.where(inside, col, 0)
+        inside &= self.valid[rr, cc]
+        s, t = fx - col, fy - row
+        f00, f10, f01, f11 = (self.corners[k, rr, cc] for k in range(4))
+        out = f00 * (1 - s) * (1 - t) + f10 * s * (1 - t) + f01 * (1 - s) * t + f11 * s * t
+        return np.where(inside, out, np.inf)

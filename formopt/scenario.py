@@ -34,6 +34,7 @@ from typing import Any
 from formopt.exceptions import FormationError, FormoptError, ScenarioError
 from formopt.formation import Formation, formation_from_mapping, load_formation
 from formopt.grid import OccupancyGrid
+from formopt.planner.config import KINDS as PLANNER_KINDS
 from formopt.robot import UnicycleParams
 
 __all__ = [
@@ -48,7 +49,6 @@ __all__ = [
     "scenario_from_mapping",
 ]
 
-PLANNER_KINDS = ("discrete", "continuous", "classic")
 DISTURBANCE_MODELS = ("none", "random", "worst")
 CERTIFY_METHODS = ("paper", "lemma", "ellipsoid", "exact")
 _TOP_KEYS = (
@@ -115,9 +115,7 @@ def _validate_planner(planner: PlannerSettings, formation: Formation) -> None:
     from formopt.planner import PlannerConfig
 
     try:
-        PlannerConfig(kind=planner.kind, control_period_s=planner.control_period_s,
-                      speed_max=planner.speed_max, kp=planner.kp,
-                      accel_max=formation.leader_accel_max, **dict(planner.options))
+        PlannerConfig.from_settings(planner, formation.leader_accel_max)
     except FormoptError as exc:
         msg = str(exc)
         msg = msg[len("planner:"):].lstrip() if msg.startswith("planner:") else msg

@@ -55,10 +55,8 @@ def _planning_formation(scenario: Scenario) -> Formation:
 def _planner_config(scenario: Scenario, kind: str) -> Any:
     from formopt.planner import PlannerConfig
 
-    p = scenario.planner
-    return PlannerConfig(kind=kind, control_period_s=p.control_period_s, speed_max=p.speed_max,
-                         kp=p.kp, accel_max=scenario.formation.leader_accel_max,
-                         **dict(p.options))
+    return PlannerConfig.from_settings(scenario.planner, scenario.formation.leader_accel_max,
+                                       kind=kind)
 
 
 @dataclass(frozen=True, eq=False)
@@ -329,11 +327,11 @@ def simulate(scenario: Scenario, *, planner_kind: str | None = None,
         From :func:`check_feasible`, before anything is simulated, or when the first
         scan does not reveal enough to certify the start.
     """
-    from formopt.planner import make_planner
+    from formopt.planner import KINDS, make_planner
 
     kind = scenario.planner.kind if planner_kind is None else planner_kind
-    if kind not in ("discrete", "continuous", "classic"):
-        raise ScenarioError(f"planner: expected discrete, continuous or classic, got {kind!r}")
+    if kind not in KINDS:
+        raise ScenarioError(f"planner: expected one of {', '.join(KINDS)}, got {kind!r}")
     wall0 = time.perf_counter()
     setup = prepare(scenario)
     cert = setup.certificate

@@ -21,10 +21,10 @@ from test_planner_cases import (
 from formopt.exceptions import InfeasibleError, ScenarioError
 from formopt.navfn import navigation_function
 from formopt.planner import (
-    CellNavigation,
     PlannerConfig,
     Problem,
     braking_command,
+    cell_interpolant,
     check_consistency,
     check_reachable,
     make_planner,
@@ -93,7 +93,7 @@ def _slow_corners(values, valid):
 def test_corner_values_match_brute_force(seed):
     occ, _, goal = random_map(seed, shape=(9, 11), density=0.3)
     flo, nf = maps(occ, goal)
-    cells = CellNavigation.build(nf, flo)
+    cells = cell_interpolant(nf, flo)
     ref = _slow_corners(np.asarray(nf.values), cells.valid)
     assert np.allclose(cells.corners, ref, equal_nan=True, rtol=0, atol=1e-12)
 
@@ -101,7 +101,7 @@ def test_corner_values_match_brute_force(seed):
 def test_value_is_continuous_across_shared_free_edges_and_gradient_bounds_hold():
     occ, _, goal = random_map(3)
     flo, nf = maps(occ, goal)
-    cells = CellNavigation.build(nf, flo)
+    cells = cell_interpolant(nf, flo)
     rng = np.random.default_rng(0)
     rows, cols = occ.shape
     for r, c in np.argwhere(cells.valid):
@@ -126,7 +126,7 @@ def test_value_is_continuous_across_shared_free_edges_and_gradient_bounds_hold()
 def test_value_outside_valid_cells_is_inf():
     occ = boxed(6, 6)
     flo, nf = maps(occ, (0.3, 0.3))
-    cells = CellNavigation.build(nf, flo)
+    cells = cell_interpolant(nf, flo)
     assert np.isinf(cells.value(np.array([0.05, 0.3])))  # a wall cell
     assert np.isinf(cells.value(np.array([-1.0, 0.3])))  # off the map
     assert np.isfinite(cells.value(np.array([0.3, 0.3])))
@@ -136,7 +136,7 @@ def test_value_outside_valid_cells_is_inf():
 def test_consistency_names_both_numbers():
     occ, _, goal = u_trap()
     flo, nf = maps(occ, goal)
-    g = nf_lipschitz(nf.values, CellNavigation.build(nf, flo).valid, nf.resolution_m)
+    g = nf_lipschitz(nf.values, cell_interpolant(nf, flo).valid, nf.resolution_m)
     assert abs(g - 1.0) <= 1e-12  # octile: straight steps have slope exactly 1
     need = (r"accel_max >= \(kp/2\)·G = 2 m/s² \(kp = 4, G = 1 .*largest admissible kp "
             r"is 1\).*got accel_max = 0.5 m/s²")
@@ -147,7 +147,7 @@ def test_consistency_names_both_numbers():
     # DESIGN.md's example: exactly a_max = (kp/2)·1, although the interpolant V uses is
     # steeper than 2·a_max/kp near the walls.
     check_consistency(PlannerConfig(accel_max=0.5, kp=1.0), nf, flo)
-    assert CellNavigation.build(nf, flo).max_gradient_norm() > 1.5
+    assert cell_interpolant(nf, flo).max_gradient_norm() > 1.5
     with pytest.raises(InfeasibleError, match="kp = 1.001"):
         check_consistency(PlannerConfig(accel_max=0.5, kp=1.001), nf, flo)
 
@@ -177,7 +177,7 @@ def test_nf_lipschitz_matches_brute_force(seed):
     occ, _, goal = random_map(seed, shape=(16, 18))
     flo, nf = maps(occ, goal)
     rng = np.random.default_rng(seed)
-    valid = CellNavigation.build(nf, flo).valid
+    valid = cell_interpolant(nf, flo).valid
     # Arbitrary values (not an NF) so that diagonal and corner-cutting moves matter.
     values = np.where(valid, rng.uniform(0.0, 3.0, valid.shape), np.inf)
     fast = nf_lipschitz(values, valid, 0.1)
@@ -203,11 +203,11 @@ DATA = Path(__file__).resolve().parent / "data"
 def test_octile_nf_slope_is_at_most_one_on_every_map(path):
     grid, goal = shared_map_and_goal(path)
     nf = navigation_function(grid, goal)
-    valid = CellNavigation.build(nf).valid
+    valid = cell_interpolant(nf).valid
     g = nf_lipschitz(nf.values, valid, nf.resolution_m)
     assert 1 - 1e-12 <= g <= 1 + 1e-12
     # The interpolant the planner scores is steeper: the old check's number.
-    assert CellNavigation.build(nf).max_gradient_norm() > 1.7
+    assert cell_interpolant(nf).max_gradient_norm() > 1.7
 
 
 def test_check_reachable_reasons():

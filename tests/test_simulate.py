@@ -145,12 +145,12 @@ def check_monitors_independently(result, accel_tol=1e-9):
 def _planner_clf(r):
     """``½‖ṙ‖² + (kp/2)·NF`` of the leader at the control instants, on the run's maps,
     from the recorded states and a fresh cell-wise interpolant (not the run's planner)."""
-    from formopt.planner import CellNavigation
+    from formopt.planner import cell_interpolant
 
     idx = np.rint(r.control_t / r.scenario.dt_s).astype(int)
     p = r.positions[idx, r.leader_index]
     v = r.velocities[idx, r.leader_index]
-    cells = CellNavigation.build(r.nf, r.flo)
+    cells = cell_interpolant(r.nf, r.flo)
     return 0.5 * (v**2).sum(-1) + 0.5 * r.scenario.planner.kp * cells.value(p)
 
 

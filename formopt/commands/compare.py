@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 
 from formopt.commands._io import output_dir, print_json, record_outputs
+from formopt.planner.config import KINDS
 
 __all__ = ["run", "compare", "PLANNERS", "VALUE_TOLERANCE"]
 
-PLANNERS = ("discrete", "continuous", "classic")
+PLANNERS = KINDS
 # Values are path lengths (m) times kp/2; the continuous solution is re-evaluated by the
 # same exact code as the discrete one, so ties agree to rounding (~1e-12).
 VALUE_TOLERANCE = 1e-9

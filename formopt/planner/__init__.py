@@ -1,43 +1,75 @@
 """Convergent dynamic window planners for the formation's leader (paper Sec. III).
 
-``make_planner(config, flo, nf)`` builds one of three planners sharing one problem
-definition (:mod:`formopt.planner.problem`): ``discrete`` (sampled window), ``continuous``
-(CasADi NLP warm-started from the discrete best, re-checked exactly) and ``classic``
-(Fox–Burgard–Thrun objective, for comparison).
+``make_planner(config, flo, nf)`` builds one of three :class:`Planner` implementations
+sharing one problem definition (:mod:`formopt.planner.problem`) and one sampled window
+(:mod:`formopt.planner.window`): ``discrete`` (sampled window), ``continuous``
+(receding-horizon CasADi NLP seeded by the discrete best, re-checked exactly) and
+``classic`` (Fox–Burgard–Thrun objective, for comparison). The kinds are listed once,
+in :data:`KINDS` (with their builders in :data:`BUILDERS`).
 """
 
 from __future__ import annotations
 
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from formopt.planner.classic import ClassicPlanner
 from formopt.planner.config import KINDS, SOLVERS, PlannerConfig
-from formopt.planner.discrete import DiscretePlanner, PlanStep, sample_window
-from formopt.planner.problem import (
-    CellNavigation,
-    Evaluation,
-    Problem,
-    braking_command,
-    check_consistency,
-    check_reachable,
-    nf_lipschitz,
-)
+
+# Eager: the function `rollout` must shadow the submodule of the same name (cheap: numpy).
 from formopt.planner.rollout import Rollout, advance, rollout
 
+if TYPE_CHECKING:  # the rest is imported on first use: `KINDS` must stay cheap to import
+    from formopt.planner.builders import BUILDERS, make_planner
+    from formopt.planner.classic import ClassicPlanner
+    from formopt.planner.discrete import DiscretePlanner
+    from formopt.planner.interface import FreeMap, NavField, Planner, PlanStep
+    from formopt.planner.problem import (
+        Evaluation,
+        Problem,
+        braking_command,
+        cell_interpolant,
+        check_consistency,
+        check_reachable,
+        nf_lipschitz,
+    )
+    from formopt.planner.window import Window, sample_window
+
+_HOME = {
+    "BUILDERS": "builders", "make_planner": "builders",
+    "ClassicPlanner": "classic", "DiscretePlanner": "discrete",
+    "FreeMap": "interface", "NavField": "interface", "Planner": "interface",
+    "PlanStep": "interface",
+    "Evaluation": "problem", "Problem": "problem", "braking_command": "problem",
+    "cell_interpolant": "problem", "check_consistency": "problem",
+    "check_reachable": "problem", "nf_lipschitz": "problem",
+    "Window": "window", "sample_window": "window",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _HOME:
+        return getattr(importlib.import_module(f"formopt.planner.{_HOME[name]}"), name)
+    raise AttributeError(f"module 'formopt.planner' has no attribute {name!r}")
+
+
 __all__ = [
+    "BUILDERS",
     "KINDS",
     "SOLVERS",
-    "CellNavigation",
     "ClassicPlanner",
     "DiscretePlanner",
     "Evaluation",
+    "FreeMap",
+    "NavField",
     "PlanStep",
     "Planner",
     "PlannerConfig",
     "Problem",
     "Rollout",
+    "Window",
     "advance",
     "braking_command",
+    "cell_interpolant",
     "check_consistency",
     "check_reachable",
     "make_planner",
@@ -45,23 +77,3 @@ __all__ = [
     "rollout",
     "sample_window",
 ]
-
-Planner = DiscretePlanner  # the common interface: step(), with_maps(), previous, problem
-
-
-def make_planner(config: PlannerConfig, flo: Any, nf: Any) -> DiscretePlanner:
-    """Build the planner ``config.kind`` once for the maps ``flo`` and ``nf``.
-
-    Raises
-    ------
-    InfeasibleError
-        If ``a_max < (kp/2)·G``, ``G`` the NF's slope on the cell graph
-        (:func:`nf_lipschitz`).
-    """
-    if config.kind == "classic":
-        return ClassicPlanner(config, flo, nf)
-    if config.kind == "continuous":
-        from formopt.planner.continuous import ContinuousPlanner
-
-        return ContinuousPlanner(config, flo, nf)
-    return DiscretePlanner(config, flo, nf)

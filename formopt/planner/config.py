@@ -112,6 +112,18 @@ class PlannerConfig:
             )
         object.__setattr__(self, "solver_options", MappingProxyType(dict(self.solver_options)))
 
+    @classmethod
+    def from_settings(cls, settings: Any, accel_max: float, *,
+                      kind: str | None = None) -> PlannerConfig:
+        """The config of a scenario's ``[planner]`` table (``formopt.scenario.PlannerSettings``).
+
+        ``accel_max`` is the formation's ``leader_accel_max``; ``kind`` overrides the
+        table's kind (``--planner``).
+        """
+        return cls(kind=settings.kind if kind is None else kind,
+                   control_period_s=settings.control_period_s, speed_max=settings.speed_max,
+                   kp=settings.kp, accel_max=accel_max, **dict(settings.options))
+
     @property
     def solver_max_iter(self) -> int:
         """The iteration limit in effect (``max_iter`` or the solver's default)."""

@@ -29,8 +29,9 @@ from scipy.spatial import ConvexHull, QhullError
 
 from formopt.exceptions import SolverError
 from formopt.planner.config import PlannerConfig
-from formopt.planner.discrete import DiscretePlanner, PlanStep, leader_state
-from formopt.planner.problem import braking_periods
+from formopt.planner.interface import FreeMap, NavField, PlanStep, leader_state
+from formopt.planner.problem import Problem, braking_periods
+from formopt.planner.window import Window, least_value
 
 __all__ = ["ContinuousPlanner", "solver_options"]
 
@@ -88,7 +89,7 @@ def _spline(name: str, x0: float, y0: float, h: float, values: np.ndarray) -> ca
     return ca.Function.bspline(name, [kx, ky], v.ravel(order="F").tolist(), [3, 3], 1, {})
 
 
-class ContinuousPlanner(DiscretePlanner):
+class ContinuousPlanner:
     """Solve the CDWA step as an NLP warm-started from the discrete best.
 
     Attributes
@@ -101,8 +102,12 @@ class ContinuousPlanner(DiscretePlanner):
 
     kind = "continuous"
 
-    def __init__(self, config: PlannerConfig, flo: Any, nf: Any, **kwargs: Any) -> None:
-        super().__init__(config, flo, nf, **kwargs)
+    def __init__(self, config: PlannerConfig, flo: FreeMap, nf: NavField, *,
+                 problem: Problem | None = None, previous: PlanStep | None = None) -> None:
+        self.config = config
+        self.window = Window(config, flo, nf, problem=problem)
+        self.problem = self.window.problem
+        self.previous = previous
         self.options = solver_options(config)
         self.solver = self._build(nf)
         self.last_stats: dict[str, Any] = {}
@@ -161,9 +166,12 @@ class ContinuousPlanner(DiscretePlanner):
         except RuntimeError as exc:
             raise SolverError(f"planner: cannot build the {cfg.solver} NLP ({exc})") from None
 
-    def with_maps(self, flo: Any, nf: Any) -> ContinuousPlanner:
+    def with_maps(self, flo: FreeMap, nf: NavField) -> ContinuousPlanner:
         """The same planner on changed maps (the NLP is rebuilt), keeping the previous plan."""
-        out = super().with_maps(flo, nf)
+        window = self.window.rebased(flo, nf)
+        out = ContinuousPlanner(self.config, flo, nf, problem=window.problem,
+                                previous=self.previous)
+        out.window.expected = window.expected
         out.fallbacks = self.fallbacks
         return out
 
@@ -176,7 +184,7 @@ class ContinuousPlanner(DiscretePlanner):
         cfg = self.config
         reach = float(np.hypot(*velocity) * cfg.control_period_s
                       + 0.5 * cfg.accel_max * cfg.control_period_s**2)
-        lo, hi = self.problem._gradient_boxes(position, reach + 1e-9 * self.problem.resolution_m)
+        lo, hi = self.problem.gradient_boxes(position, reach + 1e-9 * self.problem.resolution_m)
         if len(lo) == 0:
             return np.zeros((2, _HULL_POINTS))
         pts = np.concatenate([lo, hi, np.stack([lo[:, 0], hi[:, 1]], -1),
@@ -197,8 +205,8 @@ class ContinuousPlanner(DiscretePlanner):
         """Discrete best, then the NLP from it; apply the NLP's solution only if checked."""
         start = time.perf_counter()
         position, velocity = leader_state(position, velocity)
-        ev = self.evaluate(position, velocity)
-        best = self._best(ev, position)
+        ev = self.window.evaluate(position, velocity)
+        best = least_value(ev)
         discrete_value = float(np.where(ev.admissible, ev.value, np.inf).min())
         a, dt = self.config.accel_max, self.config.control_period_s
         s1 = float(np.hypot(*ev.velocity_end[best]))
@@ -248,17 +256,18 @@ class ContinuousPlanner(DiscretePlanner):
                     reason = "worse"
                 else:
                     plan = dataclasses.replace(
-                        self._plan(cev, 0, 0.0, continuous_value=continuous_value,
+                        Window.plan_step(cev, 0, 0.0, continuous_value=continuous_value,
                                    discrete_value=discrete_value),
                         candidates=int(ev.accel.shape[0]) + 1,
                         admissible=int(ev.admissible.sum()) + 1,
                     )
         if plan is None:
             self.fallbacks += 1
-            plan = self._plan(ev, best, 0.0, continuous_value=continuous_value,
+            plan = Window.plan_step(ev, best, 0.0, continuous_value=continuous_value,
                               fallback=True, discrete_value=discrete_value)
         plan = dataclasses.replace(
             plan, solve_s=time.perf_counter() - start, fallback_reason=reason, nlp_s=nlp_s
         )
-        self._remember(plan, position, velocity)
+        self.previous = plan
+        self.window.remember(plan, position, velocity)
         return plan

@@ -6,9 +6,10 @@ candidates: the exact (sound) path check against the FLO, the speed bound, a sou
 ``V̇ ≤ 0`` check of the accelerating arc, and the objective ``V`` at rest.
 
 The navigation function used for ``V`` is the *cell-wise bilinear* interpolant of the
-NF's cell values (:class:`CellNavigation`); its gradient over a cell is an axis-aligned
-rectangle spanned by four corner gradients, which makes the ``V̇`` bound exact. The
-consistency check uses instead the NF's own slope between neighbouring cells
+NF's cell values (:class:`formopt.navfn.CellInterpolant`, on the FLO's free cells); its
+gradient over a cell is an axis-aligned rectangle spanned by four corner gradients,
+which makes the ``V̇`` bound exact. The consistency check uses instead the NF's own slope
+between neighbouring cells
 (:func:`nf_lipschitz`). See ``docs/theory/cdwa.md``.
 """
 
@@ -21,13 +22,15 @@ import numpy as np
 from scipy import ndimage
 
 from formopt.exceptions import InfeasibleError
+from formopt.navfn import CellInterpolant
 from formopt.planner.config import PlannerConfig
+from formopt.planner.interface import FreeMap, NavField
 
 __all__ = [
-    "CellNavigation",
     "Evaluation",
     "Problem",
     "braking_command",
+    "cell_interpolant",
     "check_consistency",
     "check_reachable",
     "nf_lipschitz",
@@ -44,121 +47,9 @@ _VDOT_EPS = 1e-9
 _SLOPE_ROUND = 1e-9
 
 
-def _valid_cells(nf: Any, flo: Any | None) -> np.ndarray:
-    values = np.asarray(nf.values, dtype=float)
-    valid = np.isfinite(values) & np.asarray(nf.free, dtype=bool)
-    if flo is not None:
-        free = np.asarray(flo.free, dtype=bool)
-        if free.shape != values.shape:
-            raise InfeasibleError(
-                f"planner: expected the NF on the FLO's grid {free.shape}, got {values.shape}"
-            )
-        valid &= free
-    return valid
-
-
-@dataclass(frozen=True, eq=False)
-class CellNavigation:
-    """The NF as a bilinear function on every valid (free, finite) cell.
-
-    Corner values are means of the valid cells meeting at a grid vertex and connected
-    around it through shared edges, so the function is continuous on the free space
-    (two free cells touching only at a corner are not neighbours there).
-
-    Attributes
-    ----------
-    corners : float (4, rows, cols)
-        Values at the SW, SE, NW, NE corners of each cell (NaN on invalid cells).
-    grad_lo, grad_hi : float (2, rows, cols)
-        ``∇NF`` over a cell lies in ``[grad_lo, grad_hi]`` (component-wise).
-    valid : bool (rows, cols)
-        Cells where the leader may be: free and with a finite NF.
-    vertex_values : float (rows + 1, cols + 1)
-        Mean corner value at each grid vertex, filled where no valid cell meets it.
-    """
-
-    corners: np.ndarray
-    grad_lo: np.ndarray
-    grad_hi: np.ndarray
-    valid: np.ndarray
-    resolution_m: float
-    origin_xy: tuple[float, float]
-    vertex_values: np.ndarray
-
-    @classmethod
-    def build(cls, nf: Any, flo: Any | None = None) -> CellNavigation:
-        """Build from a NavigationFunction (and the FLO whose free cells bound it)."""
-        valid = _valid_cells(nf, flo)
-        h = float(nf.resolution_m)
-        vals = np.where(valid, np.asarray(nf.values, dtype=float), np.nan)
-        p = np.pad(vals, 1, constant_values=np.nan)
-        # Vertex (i, j) touches padded cells a=SW, b=SE, c=NW, d=NE.
-        a, b, c, d = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
-        fa, fb, fc, fd = (np.isfinite(x) for x in (a, b, c, d))
-        stack = np.stack([a, b, c, d])
-        count = np.isfinite(stack).sum(axis=0)
-        mean = np.where(count > 0, np.nansum(stack, axis=0) / np.maximum(count, 1), np.nan)
-        diag1 = fa & fd & ~fb & ~fc
-        diag2 = fb & fc & ~fa & ~fd
-        val_a = np.where(diag1, a, mean)
-        val_d = np.where(diag1, d, mean)
-        val_b = np.where(diag2, b, mean)
-        val_c = np.where(diag2, c, mean)
-        f00 = val_d[:-1, :-1]  # cell (r, c) is the NE cell of vertex (r, c)
-        f10 = val_c[:-1, 1:]  # ... the NW cell of vertex (r, c+1)
-        f01 = val_b[1:, :-1]  # ... the SE cell of vertex (r+1, c)
-        f11 = val_a[1:, 1:]  # ... the SW cell of vertex (r+1, c+1)
-        corners = np.where(valid, np.stack([f00, f10, f01, f11]), np.nan)
-        dx_bot, dx_top = (f10 - f00) / h, (f11 - f01) / h
-        dy_left, dy_right = (f01 - f00) / h, (f11 - f10) / h
-        lo = np.stack([np.minimum(dx_bot, dx_top), np.minimum(dy_left, dy_right)])
-        hi = np.stack([np.maximum(dx_bot, dx_top), np.maximum(dy_left, dy_right)])
-        lo = np.where(valid, lo, np.nan)
-        hi = np.where(valid, hi, np.nan)
-        # Vertex values filled beyond the valid cells (nearest vertex + distance): the
-        # smooth NLP objective; exact everywhere but at diagonal pinches.
-        known = np.isfinite(mean)
-        if known.any():
-            dist, (ri, ci) = ndimage.distance_transform_edt(~known, return_indices=True)
-            vertex = mean[ri, ci] + dist * h
-        else:
-            vertex = np.zeros_like(mean)
-        for arr in (corners, lo, hi, valid, vertex):
-            arr.setflags(write=False)
-        return cls(corners, lo, hi, valid, h, tuple(float(v) for v in nf.origin_xy), vertex)
-
-    def vertex_knots(self) -> tuple[np.ndarray, np.ndarray]:
-        """x and y of the grid vertices, m (knots of :attr:`vertex_values`)."""
-        rows, cols = self.valid.shape
-        h = self.resolution_m
-        return (self.origin_xy[0] + h * np.arange(cols + 1),
-                self.origin_xy[1] + h * np.arange(rows + 1))
-
-    def max_gradient_norm(self) -> float:
-        """Exact ``max‖∇NF‖`` over the valid cells (a convex norm peaks at a corner)."""
-        if not self.valid.any():
-            return 0.0
-        gx = np.maximum(np.abs(self.grad_lo[0]), np.abs(self.grad_hi[0]))
-        gy = np.maximum(np.abs(self.grad_lo[1]), np.abs(self.grad_hi[1]))
-        return float(np.nanmax(np.hypot(gx, gy)))
-
-    def value(self, xy: np.ndarray) -> np.ndarray:
-        """NF at points ``xy`` (..., 2); ``inf`` outside valid cells."""
-        xy = np.asarray(xy, dtype=float)
-        h = self.resolution_m
-        fx = (xy[..., 0] - self.origin_xy[0]) / h
-        fy = (xy[..., 1] - self.origin_xy[1]) / h
-        rows, cols = self.valid.shape
-        ok = np.isfinite(fx) & np.isfinite(fy)
-        col = np.floor(np.where(ok, fx, -1)).astype(np.int64)
-        row = np.floor(np.where(ok, fy, -1)).astype(np.int64)
-        inside = ok & (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-        rr, cc = np.where(inside, row, 0), np.where(inside, col, 0)
-        inside &= self.valid[rr, cc]
-        s, t = fx - col, fy - row
-        f00, f10, f01, f11 = (self.corners[k, rr, cc] for k in range(4))
-        out = f00 * (1 - s) * (1 - t) + f10 * s * (1 - t) + f01 * (1 - s) * t + f11 * s * t
-        return np.where(inside, out, np.inf)
+def cell_interpolant(nf: NavField, flo: FreeMap | None = None) -> CellInterpolant:
+    """The NF's bilinear interpolant on the cells free in the FLO (``V``'s NF part)."""
+    return nf.restricted(None if flo is None else flo.free)
 
 
 def braking_periods(speed: np.ndarray, accel_max: float, period_s: float) -> np.ndarray:
@@ -214,11 +105,11 @@ class Problem:
         Cell values in metres on the FLO's grid.
     """
 
-    def __init__(self, config: PlannerConfig, flo: Any, nf: Any) -> None:
+    def __init__(self, config: PlannerConfig, flo: FreeMap, nf: NavField) -> None:
         self.config = config
         self.flo = flo
         self.nf = nf
-        self.cells = CellNavigation.build(nf, flo)
+        self.cells = cell_interpolant(nf, flo)
         check_consistency(config, nf, flo, cells=self.cells)
         h = self.cells.resolution_m
         self.resolution_m = h
@@ -282,7 +173,7 @@ class Problem:
         xy = np.asarray(xy, dtype=float)
         return self.boxes_free(xy - self._box_eps, xy + self._box_eps)
 
-    def _gradient_boxes(self, r0: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    def gradient_boxes(self, r0: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of ``∇NF`` over the box ``r0 ± reach``, one rectangle per valid cell.
 
         On a cell ``∂NF/∂x`` is affine in y only and ``∂NF/∂y`` in x only, so over the
@@ -364,7 +255,7 @@ class Problem:
 
         # V̇ on the arc ≤ ṙ·u + (kp/2)·max_g g·ṙ: convex in t, so check both ends.
         reach = float(np.hypot(*v0) * tau.max() + 0.5 * unorm.max() * tau.max() ** 2)
-        glo, ghi = self._gradient_boxes(r0, reach + 2 * self._box_eps)
+        glo, ghi = self.gradient_boxes(r0, reach + 2 * self._box_eps)
         half_kp = 0.5 * cfg.kp
         vdot0 = U @ v0 + half_kp * self._support(v0[None, :], glo, ghi)[0]
         vdot1 = np.einsum("ij,ij->i", U, v1) + half_kp * self._support(v1, glo, ghi)
@@ -486,7 +377,8 @@ def nf_lipschitz(values: np.ndarray, valid: np.ndarray, resolution_m: float) -> 
 
 
 def check_consistency(
-    config: PlannerConfig, nf: Any, flo: Any | None = None, *, cells: CellNavigation | None = None
+    config: PlannerConfig, nf: NavField, flo: FreeMap | None = None, *,
+    cells: CellInterpolant | None = None
 ) -> None:
     """Raise InfeasibleError unless ``a_max ≥ (kp/2)·G``.
 
@@ -495,7 +387,7 @@ def check_consistency(
     ``V``. Safety, ``V``'s monotonicity and the always-admissible command do not rest on
     it (every candidate's ``V̇ ≤ 0`` is checked with the interpolant's exact gradient).
     """
-    valid = _valid_cells(nf, flo) if cells is None else cells.valid
+    valid = cell_interpolant(nf, flo).valid if cells is None else cells.valid
     g = nf_lipschitz(np.asarray(nf.values, dtype=float), valid, float(nf.resolution_m))
     need = 0.5 * config.kp * g
     if not config.accel_max >= need * (1 - _SLOPE_ROUND):
@@ -508,14 +400,14 @@ def check_consistency(
         )
 
 
-def check_reachable(flo: Any, nf: Any, start: Any, goal: Any) -> None:
+def check_reachable(flo: FreeMap, nf: NavField, start: Any, goal: Any) -> None:
     """Raise InfeasibleError naming the reason if the leader cannot go from start to goal.
 
     Reasons: start or goal outside the map or touching a FLO cell (closed cells), a NF
     undefined at the start, or no 4-connected chain of free cells joining them (paths
     through a shared corner touch the blocked cells there).
     """
-    cells = CellNavigation.build(nf, flo)
+    cells = cell_interpolant(nf, flo)
     valid = cells.valid
     h = cells.resolution_m
     x0, y0 = cells.origin_xy

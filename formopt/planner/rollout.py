@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from formopt.planner.discrete import PlanStep
+from formopt.planner.interface import PlanStep
 
 __all__ = ["Rollout", "advance", "rollout"]
 
