@@ -524,3 +524,26 @@ class CellInterpolant:
         f00, f10, f01, f11 = (self.corners[k, rr, cc] for k in range(4))
         out = f00 * (1 - s) * (1 - t) + f10 * s * (1 - t) + f01 * (1 - s) * t + f11 * s * t
         return np.where(inside, out, np.inf)
+
+    def filled_value_and_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear interpolation of :attr:`vertex_values` and its gradient at ``xy``.
+
+        Finite everywhere (clamped to the map) and equal to :meth:`value` on valid cells
+        away from diagonal pinches: a local model of the NF for an optimiser.
+        """
+        xy = np.asarray(xy, dtype=float)
+        h = self.resolution_m
+        rows, cols = self.valid.shape
+        fx = np.clip((xy[..., 0] - self.origin_xy[0]) / h, 0.0, float(cols))
+        fy = np.clip((xy[..., 1] - self.origin_xy[1]) / h, 0.0, float(rows))
+        col = np.minimum(np.floor(fx).astype(np.int64), cols - 1)
+        row = np.minimum(np.floor(fy).astype(np.int64), rows - 1)
+        s, t = fx - col, fy - row
+        vv = self.vertex_values
+        f00, f10 = vv[row, col], vv[row, col + 1]
+        f01, f11 = vv[row + 1, col], vv[row + 1, col + 1]
+        value = f00 * (1 - s) * (1 - t) + f10 * s * (1 - t) + f01 * (1 - s) * t + f11 * s * t
+        gx = ((f10 - f00) * (1 - t) + (f11 - f01) * t) / h
+        gy = ((f01 - f00) * (1 - s) + (f11 - f10) * s) / h
+        return value, np.stack([gx, gy], axis=-1)
+

@@ -1,15 +1,17 @@
-"""Continuous planner: CasADi NLP warm-started from the discrete best, re-checked."""
+"""Continuous planner: the receding-horizon CLF NLP, its exact re-check and fallbacks."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
-from test_planner_cases import CONFIG, H, dense_path, maps, u_trap
+from test_planner_cases import CONFIG, H, maps, u_trap
 
 from formopt.planner import PlannerConfig, advance, make_planner, rollout
+from formopt.planner import continuous as cont
 from formopt.planner.continuous import ContinuousPlanner, solver_options
-
-V_ROUND = 1e-12  # rounding allowance on V differences of O(1) values
+from formopt.planner.horizon import V_ROUND, check_plan, plan_states, shift
 
 
 def _config(**kw):
@@ -29,6 +31,20 @@ def trap():
 STATE = (np.array([1.0, 3.3]), np.array([0.3, -0.2]))
 
 
+def dense_plan(r0, v0, accel, period_s, accel_max, samples=200):
+    """Independent reference of a horizon plan's path: closed-form arcs, then braking."""
+    pos, vel, k = plan_states(r0, v0, accel, period_s, accel_max)
+    t = np.linspace(0.0, period_s, samples)[:, None]
+    arcs = [pos[j] + vel[j] * t + 0.5 * accel[j] * t**2 for j in range(len(accel))]
+    n = len(accel)
+    s = float(np.hypot(*vel[n]))
+    if s > 0:
+        b = s / (k * period_s)
+        tb = np.linspace(0.0, k * period_s, samples)[:, None]
+        arcs.append(pos[n] + vel[n] * tb - 0.5 * b * (vel[n] / s) * tb**2)
+    return np.concatenate(arcs)
+
+
 @pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
 def test_max_iter_reaches_the_solver(trap, solver):
     flo, nf, _, _ = trap
@@ -38,7 +54,6 @@ def test_max_iter_reaches_the_solver(trap, solver):
     one = make_planner(_config(solver=solver, max_iter=1), flo, nf)
     one.step(*STATE)
     assert one.last_stats["iter_count"] <= 1
-    assert not one.last_stats["success"]
 
 
 def test_solver_options_override_defaults_and_reach_the_solver(trap):
@@ -49,79 +64,111 @@ def test_solver_options_override_defaults_and_reach_the_solver(trap):
     planner.step(*STATE)
     assert planner.last_stats["iter_count"] <= 1
     sqp = solver_options(_config(solver="sqpmethod"))
-    assert sqp["qpsol"] == "osqp" and sqp["max_iter"] == 10
+    assert sqp["qpsol"] == "daqp" and sqp["max_iter"] == 4
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
-def test_u_trap_continuous_reaches_safely(trap, solver):
+def test_u_trap_continuous_reaches_safely_and_mostly_on_its_own(trap, solver):
     flo, nf, start, goal = trap
     planner = make_planner(_config(solver=solver), flo, nf)
     assert isinstance(planner, ContinuousPlanner)
     ro = rollout(planner, start, goal, 300, goal_tolerance_m=2 * H)
     assert ro.reached
+    # V never increases from one control instant to the next (the V-decrease rows).
     assert np.all(np.diff(ro.values) <= V_ROUND)
     for k, plan in enumerate(ro.plans):
-        pts = dense_path(ro.positions[k], ro.velocities[k], plan.accel,
-                         plan.accel_duration_s, CONFIG.accel_max, samples=400)
-        assert flo.is_free(pts).all()
-        # Never worse than the discrete best; a non-fallback step applies the NLP's value.
-        assert plan.value <= plan.discrete_value
-        if not plan.fallback:
-            assert plan.value == plan.continuous_value and plan.fallback_reason == ""
-        else:
-            assert plan.fallback_reason in ("solver", "check", "worse")
+        # The applied period, densely, by closed forms: never in the FLO.
+        t = np.linspace(0.0, CONFIG.control_period_s, 400)[:, None]
+        arc = ro.positions[k] + ro.velocities[k] * t + 0.5 * plan.accel * t**2
+        assert flo.is_free(arc).all()
+        if plan.fallback:
+            assert plan.fallback_reason in ("solver", "worse") or plan.fallback_reason.startswith(
+                "check:")
+        elif plan.fallback_reason != "terminal":  # terminal: resting in the goal's cell
+            assert plan.fallback_reason == "" and plan.value == plan.continuous_value
     assert planner.fallbacks == sum(p.fallback for p in ro.plans)
-    # The NLP improves on the sampled window in a fair share of the steps.
-    assert sum(not p.fallback for p in ro.plans) >= len(ro.plans) // 4
+    assert sum(planner.reasons.values()) == planner.fallbacks
+    # Measured 86-90 % on this map (sqpmethod and ipopt): the NLP's own plan is the rule.
+    assert sum(not p.fallback for p in ro.plans) >= 0.75 * len(ro.plans)
 
 
-def test_applied_command_passes_the_exact_check(trap):
-    """Re-evaluate every applied NLP command with the full exact check from its state."""
+def test_every_applied_plan_is_admissible_and_its_shift_stays_admissible(trap):
+    """Recursive feasibility, checked: undisturbed, the shifted previous plan passes the
+    exact check from the state it predicted, and its whole path is free (dense)."""
     flo, nf, start, goal = trap
     planner = make_planner(_config(), flo, nf)
     r, v = np.array(start), np.zeros(2)
-    applied = 0
-    for _ in range(40):
-        plan = planner.step(r, v)
-        if not plan.fallback:
-            ev = planner.problem.evaluate(r, v, plan.accel[None, :])
-            assert ev.admissible[0]
-            assert ev.value[0] == plan.value
-            applied += 1
-        r, v = advance(r, v, plan, CONFIG.control_period_s)
-    assert applied > 5
+    tau, a = CONFIG.control_period_s, CONFIG.accel_max
+    for _ in range(50):
+        planner.step(r, v)
+        plan = planner.last_plan
+        assert plan is not None and plan.ok
+        assert check_plan(planner.problem, r, v, plan.accel).ok
+        assert flo.is_free(dense_plan(r, v, plan.accel, tau, a)).all()
+        step = planner.previous
+        r, v = advance(r, v, step, tau)
+        nxt = check_plan(planner.problem, r, v, shift(plan, tau))
+        assert nxt.ok
+        # The same instants (a plan at rest by the horizon's end gains one at rest).
+        m = len(plan.values) - 1
+        assert np.all(np.abs(nxt.values[:m] - plan.values[1:]) <= 1e-9)
+        assert np.all(np.abs(nxt.values[m:] - plan.values[-1]) <= 1e-9)
 
 
-def test_failed_solves_fall_back_and_stay_safe(trap):
-    flo, nf, start, goal = trap
-    planner = make_planner(_config(max_iter=1), flo, nf)
-    ro = rollout(planner, start, goal, 40, goal_tolerance_m=2 * H)
-    assert planner.fallbacks > 0
-    assert np.all(np.diff(ro.values) <= V_ROUND)
-    assert flo.is_free(ro.positions).all()
-
-
-def test_with_maps_rebuilds_the_nlp(trap):
+def test_failed_solves_fall_back_and_stay_safe(trap, monkeypatch):
     flo, nf, start, goal = trap
     planner = make_planner(_config(), flo, nf)
-    planner.step(start, (0.0, 0.0))
-    again = planner.with_maps(flo, nf)
-    assert again.solver is not planner.solver and again.previous is planner.previous
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("solver crashed")
+
+    monkeypatch.setattr(planner.nlp, "solve", fail)
+    ro = rollout(planner, start, goal, 40, goal_tolerance_m=2 * H)
+    assert planner.fallbacks == len(ro.plans) == 40
+    assert planner.reasons == {"solver": 40}
+    assert np.all(np.diff(ro.values) <= V_ROUND)
+    for k, plan in enumerate(ro.plans):
+        t = np.linspace(0.0, CONFIG.control_period_s, 200)[:, None]
+        assert flo.is_free(ro.positions[k] + ro.velocities[k] * t + 0.5 * plan.accel * t**2).all()
+    assert ro.positions[-1][0] != ro.positions[0][0]  # the fallbacks still make progress
 
 
-def test_spline_reproduces_affine_functions():
-    """The quasi-interpolant B-spline is exact on affine data (checks knot placement and
-    coefficient order against a closed form)."""
-    import casadi as ca
+def test_map_updates_reuse_the_nlp(trap, monkeypatch):
+    """Built once: with_maps changes parameters, never the graph (no rebuild)."""
+    flo, nf, start, goal = trap
+    builds = []
+    real = cont.HorizonNLP.__init__
 
-    from formopt.planner.continuous import _spline
+    def counting(self, *args, **kwargs):
+        builds.append(1)
+        real(self, *args, **kwargs)
 
-    x0, y0, h = 0.05, -1.0, 0.1
-    xs, ys = x0 + h * np.arange(12), y0 + h * np.arange(9)
-    X, Y = np.meshgrid(xs, ys, indexing="ij")
-    f = _spline("f", x0, y0, h, 2.0 * X - 3.0 * Y + 0.5)
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        # Two samples in from the edge, where the edge padding does not reach.
-        p = (rng.uniform(xs[2], xs[-3]), rng.uniform(ys[2], ys[-3]))
-        assert abs(float(f(ca.DM(p))) - (2.0 * p[0] - 3.0 * p[1] + 0.5)) < 1e-12
+    monkeypatch.setattr(cont.HorizonNLP, "__init__", counting)
+    planner = make_planner(_config(), flo, nf)
+    r, v = np.array(start), np.zeros(2)
+    # A newly blocked cell far from the leader (as a sensor would reveal one).
+    rows, cols = np.nonzero(flo.free)
+    far = int(np.argmax(np.hypot(cols * H - start[0], rows * H - start[1])))
+    blocked = flo.blocked.copy()
+    blocked[rows[far], cols[far]] = True
+    flo2 = dataclasses.replace(flo, blocked=blocked)
+    assert flo2.free.sum() == flo.free.sum() - 1
+    for _ in range(10):
+        plan = planner.step(r, v)
+        r, v = advance(r, v, plan, CONFIG.control_period_s)
+        planner = planner.with_maps(flo2, nf)
+    assert len(builds) == 1
+    assert planner.last_plan is not None and planner.last_plan.ok
+
+
+def test_continuous_is_faster_than_discrete_on_the_u_trap(trap):
+    """What the horizon buys: it need not keep a straight braking path free each step."""
+    flo, nf, start, goal = trap
+    steps = {}
+    for kind in ("discrete", "continuous"):
+        cfg = _config() if kind == "continuous" else PlannerConfig(
+            **{**{f: getattr(CONFIG, f) for f in CONFIG.__dataclass_fields__}, "kind": kind})
+        ro = rollout(make_planner(cfg, flo, nf), start, goal, 300, goal_tolerance_m=2 * H)
+        assert ro.reached
+        steps[kind] = ro.steps_to_goal
+    assert steps["continuous"] <= 0.95 * steps["discrete"]

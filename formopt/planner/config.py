@@ -13,7 +13,7 @@ from formopt.exceptions import ScenarioError
 __all__ = ["KINDS", "SOLVERS", "PlannerConfig"]
 
 KINDS = ("discrete", "continuous", "classic")
-SOLVERS = ("ipopt", "sqpmethod")
+SOLVERS = ("sqpmethod", "ipopt")
 
 
 def _positive(value: Any, name: str) -> float:
@@ -52,11 +52,22 @@ class PlannerConfig:
         are spaced quadratically so the small ``V̇ ≤ 0`` disc near rest is dense).
     arc_pieces : int
         Chords bounding the accelerating parabola in the exact path check.
-    solver : {"ipopt", "sqpmethod"}
-        NLP solver of the continuous planner (``sqpmethod`` uses OSQP for its QPs).
+    solver : {"sqpmethod", "ipopt"}
+        CasADi ``nlpsol`` plugin of the continuous planner (``sqpmethod`` solves its QPs
+        with DAQP; ``solver_options = {qpsol = "osqp"}`` selects OSQP instead).
     max_iter : int, optional
-        Iteration limit passed to the NLP solver; default 10 for ``sqpmethod`` (it
-        converges in ~3 or not at all) and 30 for ``ipopt``.
+        Iteration limit passed to the NLP solver; default 4 for ``sqpmethod`` (warm
+        started from the shifted plan it needs few; any iterate that passes the exact
+        check may be applied) and 30 for the others.
+    horizon : int
+        ``N``: control periods of the continuous planner's receding horizon (>= 1).
+    running_weight : float
+        Weight of the running cost ``Σ_j [(kp/2)·NF(r_j) + w_kin·½‖v_j‖²]/N``
+        (progress along the NF; docs/theory/receding-horizon.md).
+    kinetic_weight : float
+        ``w_kin``: small, so that the plan comes to rest where the NF is flat.
+    smooth_weight : float
+        Weight of ``Σ_j ‖u_j − u_{j−1}‖²`` (smoothness; ``u_{−1}`` the previous command).
     solver_options : mapping
         Extra options merged into the CasADi ``nlpsol`` options (after the defaults).
     heading_weight, clearance_weight, velocity_weight : float
@@ -75,6 +86,10 @@ class PlannerConfig:
     arc_pieces: int = 4
     solver: str = "sqpmethod"
     max_iter: int | None = None
+    horizon: int = 10
+    running_weight: float = 1.0
+    kinetic_weight: float = 0.1
+    smooth_weight: float = 0.01
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     heading_weight: float = 2.0
     clearance_weight: float = 0.2
@@ -104,6 +119,14 @@ class PlannerConfig:
         object.__setattr__(self, "angles", _count(self.angles, "angles", 3))
         object.__setattr__(self, "radii", _count(self.radii, "radii", 1))
         object.__setattr__(self, "arc_pieces", _count(self.arc_pieces, "arc_pieces", 1))
+        object.__setattr__(self, "horizon", _count(self.horizon, "horizon", 1))
+        for name in ("running_weight", "kinetic_weight", "smooth_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                    math.isfinite(value) and value >= 0):
+                raise ScenarioError(f"planner: {name} must be a finite number >= 0, got "
+                                    f"{value!r}")
+            object.__setattr__(self, name, float(value))
         if self.max_iter is not None:
             object.__setattr__(self, "max_iter", _count(self.max_iter, "max_iter", 1))
         if not isinstance(self.solver_options, Mapping):
@@ -129,7 +152,7 @@ class PlannerConfig:
         """The iteration limit in effect (``max_iter`` or the solver's default)."""
         if self.max_iter is not None:
             return self.max_iter
-        return 30 if self.solver == "ipopt" else 10
+        return 4 if self.solver == "sqpmethod" else 30
 
     @property
     def candidates(self) -> int:

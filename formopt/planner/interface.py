@@ -95,10 +95,12 @@ class PlanStep:
         checks paths in order of value and stops at the first admissible one, so this
         is at least 1, not the full count; ``evaluate(best_only=False)`` gives that).
     fallback_reason : str
-        ``""``, ``"solver"`` (NLP failed), ``"check"`` (exact check rejected the NLP's
-        solution) or ``"worse"`` (its value exceeded the discrete best).
+        Continuous planner: ``""`` (its NLP's plan), ``"solver"`` (the NLP failed),
+        ``"check:bounds"``, ``"check:path"``, ``"check:value"`` (the exact check rejected
+        every iterate, for that reason), ``"worse"`` (the shifted previous plan scored
+        better), or ``"terminal"`` (resting in the goal's cell: not a fallback).
     nlp_s : float
-        Wall time of the NLP solve alone (continuous planner), s; NaN otherwise.
+        Wall time of the NLP solves alone (continuous planner), s; NaN otherwise.
     """
 
     accel: np.ndarray
