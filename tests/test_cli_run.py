@@ -79,7 +79,7 @@ def test_run_animate_writes_a_gif(trap, tmp_path, capsys):
     ("old", "new", "match"),
     [
         ("dt_s = 0.01", "dt_s = 0.01\nspeed = 2", "unknown key 'speed'"),
-        ("kind = \"discrete\"", "kind = \"discrete\"\nhorizon = 3", "unknown key 'horizon'"),
+        ("kind = \"discrete\"", "kind = \"discrete\"\nlookahead = 3", "unknown key 'lookahead'"),
         ("duration_s = 20.0", "duration_s = \"long\"", "duration_s: expected a number"),
         ("maps/u_trap.npz", "maps/nowhere.npz", "no such map"),
         ("start = [2.0, 4.0]", "start = [6.1, 4.0]", r"start \[6.1, 4.0\] lies in an obstacle"),

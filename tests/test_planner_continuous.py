@@ -172,3 +172,32 @@ def test_continuous_is_faster_than_discrete_on_the_u_trap(trap):
         assert ro.reached
         steps[kind] = ro.steps_to_goal
     assert steps["continuous"] <= 0.95 * steps["discrete"]
+
+
+def test_a_solver_that_returns_its_warm_start_is_not_counted_as_its_own(trap):
+    flo, nf, start, goal = trap
+    planner = make_planner(_config(solver_options={"max_iter": 0}), flo, nf)
+    ro = rollout(planner, start, goal, 30, goal_tolerance_m=2 * H)
+    moving = [p for p in ro.plans if p.fallback_reason != "terminal"]
+    assert all(p.fallback for p in moving) and planner.fallbacks == len(moving)
+    assert np.all(np.diff(ro.values) <= V_ROUND)
+
+
+def test_run_warns_when_more_than_a_tenth_of_steps_fell_back(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from formopt.cli import main
+    from formopt.planner.config import fallback_warning
+
+    assert fallback_warning("continuous", 10, 100) is None
+    assert "11 of 100" in fallback_warning("continuous", 11, 100)
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    (tmp_path / "maps").mkdir()
+    shutil.copy(examples / "maps" / "u_trap.npz", tmp_path / "maps" / "u_trap.npz")
+    text = (examples / "u_trap.toml").read_text(encoding="utf-8")
+    text = text.replace("duration_s = 60.0", "duration_s = 3.0").replace(
+        'kind = "discrete"', 'kind = "continuous"\nsolver_options = { max_iter = 0 }')
+    (tmp_path / "s.toml").write_text(text, encoding="utf-8")
+    with pytest.warns(UserWarning, match="did not apply its NLP's solution"):
+        assert main(["run", str(tmp_path / "s.toml"), "--json"]) == 0

@@ -45,16 +45,20 @@ def compare(results: dict[str, Any]) -> dict[str, Any]:
                             for k, r in results.items() if k != "classic"},
     }
     cont = results.get("continuous")
-    if cont is not None and cont.leader_plan_values.size:
-        le = cont.leader_plan_values <= cont.discrete_values + VALUE_TOLERANCE
+    # The receding-horizon planner computes the discrete best only when it has no
+    # shifted plan to start from: compare on those steps (NaN elsewhere).
+    known = None if cont is None else np.isfinite(cont.discrete_values)
+    if cont is not None and known.any():
+        disc = cont.discrete_values[known]
+        le = cont.leader_plan_values[known] <= disc + VALUE_TOLERANCE
         out["terminal_value_le_discrete_fraction"] = float(le.mean())
         out["terminal_value_gain_median"] = float(
-            np.median(cont.discrete_values - cont.leader_plan_values))
+            np.median(disc - cont.leader_plan_values[known]))
         # The solver's own solution, before any fallback: how often the NLP alone is at
         # least as good as the sampled window (a failed or unchecked solve counts as not).
-        own = np.nan_to_num(cont.continuous_values, nan=np.inf)
+        own = np.nan_to_num(cont.continuous_values[known], nan=np.inf)
         out["solver_value_le_discrete_fraction"] = float(
-            (own <= cont.discrete_values + VALUE_TOLERANCE).mean())
+            (own <= disc + VALUE_TOLERANCE).mean())
     else:
         out["terminal_value_le_discrete_fraction"] = None
         out["solver_value_le_discrete_fraction"] = None
@@ -126,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         for kind in PLANNERS:
             output_dir(out / kind, run_cmd.FILES, args.force)
     results = {kind: simulate(scenario, planner_kind=kind, progress=True) for kind in PLANNERS}
+    for result in results.values():
+        run_cmd._warn_fallbacks(result.summary())
     report = {"scenario": str(args.scenario), **compare(results)}
     if args.out:
         written = []

@@ -120,6 +120,16 @@ def describe(summary: dict) -> str:
     )
 
 
+def _warn_fallbacks(summary: dict) -> None:
+    import warnings
+
+    from formopt.planner.config import fallback_warning
+
+    msg = fallback_warning(summary["planner"], summary["fallbacks"], summary["control_steps"])
+    if msg:
+        warnings.warn(msg, stacklevel=2)
+
+
 def run(args: argparse.Namespace) -> int:
     """Load, check feasibility, simulate, report; write outputs with ``--out``."""
     from formopt.scenario import load_scenario
@@ -132,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
     out = output_dir(args.out, names, args.force) if args.out else None
     result = simulate(scenario, planner_kind=args.planner, progress=True)
     summary = result.summary()
+    _warn_fallbacks(summary)
     summary["scenario"] = str(args.scenario)
     written = write_outputs(out, result, summary, animate=args.animate) if out else []
     if args.json:

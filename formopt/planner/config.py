@@ -10,10 +10,21 @@ from typing import Any
 
 from formopt.exceptions import ScenarioError
 
-__all__ = ["KINDS", "SOLVERS", "PlannerConfig"]
+__all__ = ["FALLBACK_WARN_FRACTION", "KINDS", "SOLVERS", "PlannerConfig", "fallback_warning"]
 
 KINDS = ("discrete", "continuous", "classic")
 SOLVERS = ("sqpmethod", "ipopt")
+# run and compare warn when more than this fraction of control steps fell back.
+FALLBACK_WARN_FRACTION = 0.10
+
+
+def fallback_warning(planner: str, fallbacks: int, steps: int) -> str | None:
+    """The warning ``run``/``compare`` print when a run fell back too often, else None."""
+    if steps <= 0 or fallbacks <= FALLBACK_WARN_FRACTION * steps:
+        return None
+    return (f"{planner} planner: {fallbacks} of {steps} control steps "
+            f"({100 * fallbacks / steps:.0f} %) did not apply its NLP's solution "
+            f"(more than {100 * FALLBACK_WARN_FRACTION:.0f} %)")
 
 
 def _positive(value: Any, name: str) -> float:

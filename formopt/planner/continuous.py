@@ -430,8 +430,11 @@ class ContinuousPlanner:
             successes += 1
             c = self.cost(plan)
             # The NLP optimises local models of the map: a converged solution may score
-            # a hair above its warm start under the exact NF; that is still its own.
-            if c < best_cost - 1e-12 or (own is None and c <= best_cost + _SAME * (1 + abs(c))):
+            # a hair above its warm start under the exact NF; that is still its own (but a
+            # solver that merely returns its warm start is not).
+            converged = bool(self.last_stats.get("success", False))
+            if c < best_cost - 1e-12 or (own is None and converged
+                                         and c <= best_cost + _SAME * (1 + abs(c))):
                 best, best_cost, own, reason = plan, c, plan, ""
             elif own is not None:
                 break  # no further progress
