@@ -40,7 +40,7 @@ from formopt.simulate import prepare, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path("/work/shared/data")
-EXAMPLES = ("u_trap", "narrow_passage", "paper", "paper_triangle", "chain5", "tree7",
+EXAMPLES = ("u_trap", "narrow_passage", "paper",
             "turtlebot3_world", "sensing_clutter", "unicycle")
 ROS = (("nav2_depot", "depot.yaml"), ("nav2_sandbox_warehouse", "warehouse.yaml"),
        ("nav2_sandbox_warehouse", "tb3_sandbox.yaml"), ("nav2_testmap", "testmap.yaml"),
@@ -72,6 +72,8 @@ def _pick(grid: OccupancyGrid, body: float, target_m: float) -> tuple[np.ndarray
     labels, n = ndimage.label(free)
     big = 1 + int(np.argmax(ndimage.sum(free, labels, range(1, n + 1))))
     comp = (labels == big) & (clear >= 3)
+    if not comp.any():  # a map of narrow corridors only
+        comp = labels == big
     cells = np.argwhere(comp)
     centre = cells.mean(axis=0)
     gi = cells[np.argmin(((cells - centre) ** 2).sum(axis=1) - 0.01 * clear[comp])]

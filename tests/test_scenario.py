@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 
 from formopt.exceptions import FormoptError, ScenarioError
 from formopt.grid import OccupancyGrid, save_npz
+from formopt.planner import PlannerConfig
 from formopt.scenario import Scenario, load_scenario, scenario_from_mapping
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -233,9 +235,9 @@ def test_any_unknown_key_is_rejected(world, key, table):
     allowed = {
         None: {"map", "map_resolution_m", "start", "goal", "formation", "duration_s", "dt_s",
                "goal_tolerance_m", "planner", "disturbance", "sensor", "robot", "certify"},
-        "planner": {"kind", "control_period_s", "speed_max", "kp", "angles", "radii",
-                    "arc_pieces", "solver", "max_iter", "solver_options", "heading_weight",
-                    "clearance_weight", "velocity_weight", "clearance_cap_m"},
+        # The base four plus every PlannerConfig field but accel_max (the formation's).
+        "planner": {"kind", "control_period_s", "speed_max", "kp"} | {
+            f.name for f in dataclasses.fields(PlannerConfig)} - {"accel_max"},
         "disturbance": {"model", "seed"},
         "sensor": {"range_m"},
         "certify": {"method"},

@@ -82,9 +82,11 @@ class PlannerConfig:
     solver_options : mapping
         Extra options merged into the CasADi ``nlpsol`` options (after the defaults).
     heading_weight, clearance_weight, velocity_weight : float
-        Weights ``α, β, γ`` of the classic Fox–Burgard–Thrun objective.
-    clearance_cap_m : float
-        Clearance above this counts as this (classic objective).
+        Gains of the classic DWA's cost (PythonRobotics' ``to_goal_cost_gain``,
+        ``obstacle_cost_gain``, ``speed_cost_gain``): heading error (rad), 1/clearance
+        (1/m) and ``v_max − speed`` (m/s); defaults 0.15, 1, 1.
+    predict_time_s : float
+        How far the classic DWA predicts each candidate at constant velocity, s.
     """
 
     kind: str = "discrete"
@@ -102,10 +104,10 @@ class PlannerConfig:
     kinetic_weight: float = 0.1
     smooth_weight: float = 0.01
     solver_options: Mapping[str, Any] = field(default_factory=dict)
-    heading_weight: float = 2.0
-    clearance_weight: float = 0.2
-    velocity_weight: float = 0.2
-    clearance_cap_m: float = 1.0
+    heading_weight: float = 0.15
+    clearance_weight: float = 1.0
+    velocity_weight: float = 1.0
+    predict_time_s: float = 3.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -124,7 +126,7 @@ class PlannerConfig:
             "heading_weight",
             "clearance_weight",
             "velocity_weight",
-            "clearance_cap_m",
+            "predict_time_s",
         ):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
         object.__setattr__(self, "angles", _count(self.angles, "angles", 3))
