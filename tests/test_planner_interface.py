@@ -46,3 +46,31 @@ def test_planner_scores_with_the_navfn_interpolant(seed):
 
 def _kw(cfg):
     return {f: getattr(cfg, f) for f in cfg.__dataclass_fields__}
+
+
+def _fake(reached, positions, velocities, values, admissible):
+    from types import SimpleNamespace
+
+    sc = SimpleNamespace(goal=(5.0, 0.0), goal_tolerance_m=0.1,
+                         planner=SimpleNamespace(control_period_s=0.1))
+    return SimpleNamespace(reached_goal=reached, leader_index=0, scenario=sc,
+                           positions=np.asarray(positions, float)[:, None, :],
+                           velocities=np.asarray(velocities, float)[:, None, :],
+                           leader_values=np.asarray(values, float),
+                           admissible=np.asarray(admissible))
+
+
+def test_not_reached_reason_names_each_case():
+    from formopt.planner.diagnose import not_reached_reason
+
+    rest = [[1.0, 0.0]] * 30
+    still = [[0.0, 0.0]] * 30
+    assert not_reached_reason(_fake(True, rest, still, [1.0] * 30, [1] * 30)) is None
+    stalled = not_reached_reason(_fake(False, rest, still, [2.0] * 30, [1] * 30))
+    assert stalled.startswith("stalled: V constant at 2") and "4.00 m from the goal" in stalled
+    moving = not_reached_reason(_fake(False, rest, [[0.5, 0.0]] * 30, [2.0] * 30, [1] * 30))
+    assert moving.startswith("still moving at the time limit (0.50 m/s")
+    blind = not_reached_reason(_fake(False, rest, still, [2.0] * 30, [1] * 29 + [0]))
+    assert blind == "no admissible candidate in 1 control steps"
+    falling = not_reached_reason(_fake(False, rest, still, np.linspace(3, 2, 30), [1] * 30))
+    assert falling.startswith("at rest 4.00 m from the goal")

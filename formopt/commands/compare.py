@@ -39,8 +39,11 @@ _KEYS = ("reached_goal", "time_to_goal_s", "path_length_m", "min_clearance_m", "
 
 def compare(results: dict[str, Any]) -> dict[str, Any]:
     """The comparison object (``--json``) from runs keyed by planner kind."""
+    from formopt.planner.diagnose import run_figures
+
     out: dict[str, Any] = {
-        "planners": {k: {key: r.summary()[key] for key in _KEYS} for k, r in results.items()},
+        "planners": {k: {**{key: r.summary()[key] for key in _KEYS}, **run_figures(r)}
+                     for k, r in results.items()},
         "terminal_values": {k: [float(v) for v in r.leader_plan_values]
                             for k, r in results.items() if k != "classic"},
     }
@@ -76,14 +79,18 @@ def describe(report: dict[str, Any]) -> str:
             return "yes" if v else "no"
         return f"{v:.3f}" if isinstance(v, float) else str(v)
 
-    for key in ("reached_goal", "time_to_goal_s", "path_length_m", "min_clearance_m",
-                "fallbacks", "collisions", "ur_violations"):
+    for key in ("reached_goal", "time_to_goal_s", "path_length_m", "mean_speed_m_s",
+                "min_clearance_m", "fallbacks", "fallback_rate", "collisions",
+                "ur_violations"):
         rows.append((key, *(fmt(p[key]) for p in report["planners"].values())))
     for stat in ("median", "p95", "max"):
         rows.append((f"solve_ms {stat}",
                      *(fmt(p["solve_ms"][stat]) for p in report["planners"].values())))
     width = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, width, strict=True)) for r in rows]
+    for kind, p in report["planners"].items():
+        if p["not_reached_reason"]:
+            lines.append(f"{kind} did not reach the goal: {p['not_reached_reason']}")
     frac = report["terminal_value_le_discrete_fraction"]
     lines.append(f"terminal_value_le_discrete_fraction: {fmt(frac)}")
     own = report.get("solver_value_le_discrete_fraction")
@@ -109,6 +116,11 @@ def _figures(out: Path, results: dict[str, Any]) -> list[Path]:
         "values.png": plot.plot_values({k: r.control_t for k, r in results.items()},
                                        {k: r.leader_values for k, r in results.items()},
                                        ylabel="V(x(t)) = ½‖ṙ‖² + (kp/2)·NF(r)"),
+        "speed.png": plot.plot_values({k: r.t for k, r in results.items()},
+                                      {k: np.hypot(*r.velocities[:, ld].T)
+                                       for k, r in results.items()},
+                                      ylabel="leader speed ‖ṙ‖, m/s",
+                                      title="leader speed along the run"),
     }
     written = []
     for name, fig in figs.items():
@@ -126,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     check_feasible(scenario)
     if args.out:
-        out = output_dir(args.out, ("compare.json", "compare.png", "values.png"), args.force)
+        out = output_dir(args.out, ("compare.json", "compare.png", "values.png", "speed.png"),
+                         args.force)
         for kind in PLANNERS:
             output_dir(out / kind, run_cmd.FILES, args.force)
     results = {kind: simulate(scenario, planner_kind=kind, progress=True) for kind in PLANNERS}
