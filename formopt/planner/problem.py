@@ -37,8 +37,11 @@ __all__ = [
 ]
 
 # Boxes are grown by this fraction of a cell so that a point computed with rounding
-# error on a cell boundary is still counted in both cells (closed cells).
-_BOX_EPS_CELLS = 1e-9
+# error on a cell boundary is still counted in both cells (closed cells), and so that a
+# state within half of it (times the braking time) of the predicted one keeps the
+# previous plan's braking path inside the checked boxes (Window.trusted; 1e-9 was too
+# small for a unicycle's ~1e-11 m tracking error over a 2 s braking).
+BOX_EPS_CELLS = 1e-7
 # V̇ ≤ 0 is tested against this multiple of a_max·v_max: rounding of the exact zero
 # of "brake while exactly consistent" must not reject the always-safe command.
 _VDOT_EPS = 1e-9
@@ -127,7 +130,7 @@ class Problem:
         # v over k = ceil(v/(aΔt)) periods covers v·kΔt/2 ≤ v(v + aΔt)/(2a).
         self.brake_pieces = max(1, int(np.ceil(v * (v + a * dt) / (2 * a) / (0.9 * h))))
         self._vdot_tol = _VDOT_EPS * a * v
-        self._box_eps = _BOX_EPS_CELLS * h
+        self._box_eps = BOX_EPS_CELLS * h
         self._dt = dt
         self._clearance: np.ndarray | None = None
 
@@ -312,7 +315,7 @@ class Problem:
         lo = np.minimum(cells[:, :-1], cells[:, 1:])
         hi = np.maximum(cells[:, :-1], cells[:, 1:])
         # A parabola leaves its chord by exactly ‖u‖·(τ/K)²/8 at most; braking is straight.
-        grow = np.full((U.shape[0], ka + kb, 1), _BOX_EPS_CELLS)
+        grow = np.full((U.shape[0], ka + kb, 1), BOX_EPS_CELLS)
         grow[:, :ka, 0] += (unorm * (tau / ka) ** 2 / (8 * h))[:, None]
         lo -= grow
         hi += grow
@@ -411,7 +414,7 @@ def check_reachable(flo: FreeMap, nf: NavField, start: Any, goal: Any) -> None:
     valid = cells.valid
     h = cells.resolution_m
     x0, y0 = cells.origin_xy
-    eps = _BOX_EPS_CELLS * h
+    eps = BOX_EPS_CELLS * h
     pts = {}
     for name, p in (("start", start), ("goal", goal)):
         xy = np.asarray(p, dtype=float).reshape(-1)

@@ -11,7 +11,13 @@ import numpy as np
 
 from formopt.planner.config import PlannerConfig
 from formopt.planner.interface import FreeMap, NavField, PlanStep
-from formopt.planner.problem import Evaluation, Problem, braking_command
+from formopt.planner.problem import (
+    BOX_EPS_CELLS,
+    Evaluation,
+    Problem,
+    braking_command,
+    braking_periods,
+)
 
 __all__ = ["Window", "least_value", "sample_window"]
 
@@ -70,14 +76,30 @@ class Window:
         return out
 
     def trusted(self, position: np.ndarray, velocity: np.ndarray, m: int) -> np.ndarray | None:
-        """Mask of the ``m`` candidates whose path the previous plan already checked."""
+        """Mask of the ``m`` candidates whose path the previous plan already checked.
+
+        The braking continuation (last candidate) is trusted when the state is within a
+        proven margin of the one the previous plan predicted: uniform braking over the
+        same ``k`` periods is ``r(t) = r₀ + v₀·(t − t²/(2kΔt))``, linear in the state, so
+        the new braking path lies within ``δ = ‖δr‖ + ‖δv‖·kΔt/2`` of the checked one at
+        every ``t``. The checked path's boxes were grown by ``BOX_EPS_CELLS`` cells on
+        every side, so ``δ`` below half of that keeps the new path inside them (and in
+        the same cells, which is what its ``V̇`` bound used). A unicycle's tracked point
+        deviates by ~1e-11 m per period (integration of its feedback linearisation):
+        well inside; an exact double integrator by rounding only.
+        """
         if self.expected is None:
             return None
         r, v = self.expected
-        # Rounding of the state update (a few ulps of O(10) m) is far inside the 1e-9-cell
-        # growth of the boxes that checked the previous plan.
-        tol = 1e-12 * (1.0 + float(np.abs(r).max()))
-        if np.abs(position - r).max() > tol or np.abs(velocity - v).max() > tol:
+        cfg = self.config
+        tau, a = cfg.control_period_s, cfg.accel_max
+        k_old = braking_periods(np.array(float(np.hypot(*v))), a, tau)
+        k_new = braking_periods(np.array(float(np.hypot(*velocity))), a, tau)
+        if k_old != k_new:
+            return None
+        delta = (float(np.hypot(*(position - r)))
+                 + float(np.hypot(*(velocity - v))) * float(k_old) * tau / 2)
+        if delta > 0.5 * BOX_EPS_CELLS * self.problem.resolution_m:
             return None
         out = np.zeros(m, dtype=bool)
         out[-1] = True
