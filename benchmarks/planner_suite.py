@@ -16,8 +16,9 @@ cell graph), no planner can arrive at rest sooner than
 else ``T* = v_p/a_cap + v_p/a_max`` with the peak speed ``v_p`` reached on ``L``.
 Printed per map: both planners' reached flag, time / T*, path length, the continuous
 planner's fallback rate and per-step solve time (median / p95 of the whole planner step,
-NLP included), collisions and UR violations. Absolute times depend on the machine's
-load (2 shared cores here); the ratios to T* do not.
+NLP included), collisions and UR violations; at the end, the NLP solves' own time per
+control step (all solves of a step; terminal-mode steps have none). Absolute times
+depend on the machine's load (2 shared cores here); the ratios to T* do not.
 """
 
 from __future__ import annotations
@@ -211,6 +212,24 @@ def limit_time(scenario) -> tuple[float, float]:
     return L, vp / a_cap + vp / a
 
 
+_NLP_S: list[float] = []
+
+
+def _record_nlp_times() -> None:
+    """Record each continuous step's NLP time (``PlanStep.nlp_s``) into ``_NLP_S``."""
+    from formopt.planner.continuous import ContinuousPlanner
+
+    step = ContinuousPlanner.step
+
+    def timed(self, position, velocity):
+        plan = step(self, position, velocity)
+        if np.isfinite(plan.nlp_s):
+            _NLP_S.append(plan.nlp_s)
+        return plan
+
+    ContinuousPlanner.step = timed
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the suite and print one row per map, then the aggregate figures."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -219,6 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     kinds = args.planners.split(",")
+    _record_nlp_times()
     rows = []
     hdr = (f"{'map':30s} {'L m':>6s} {'T* s':>6s} | " + " | ".join(
         f"{k[:4]} reach t/T*  path" for k in kinds) + " | fb %  solve med/p95 ms  coll UR")
@@ -275,6 +295,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"continuous / discrete time: median {np.median([z[1] for z in slower]):.3f}, "
                   f"worst {worst[1]:.3f} ({worst[0]}); discrete reached "
                   f"{sum(x['reached'] for x in d)}/{len(d)}")
+    if _NLP_S:
+        ms = np.array(_NLP_S) * 1e3
+        print(f"continuous NLP solves per control step (all maps, {ms.size} steps with a "
+              f"solve): median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2, allow_nan=False) + "\n")
     return 0

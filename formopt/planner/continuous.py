@@ -48,6 +48,7 @@ _OUTER = 2  # successful re-linearisations of the map models per control period
 _MAX_SOLVES = 4  # solves per control period at most (a rejected one re-linearises)
 _TRUST = 0.5  # box trust region of each solve, as a fraction of a_max
 _SAME = 1e-6  # relative cost difference below which the NLP's plan counts as no worse
+_K_STEP = 1  # tail periods added when the plan presses on its speed band
 _SEARCH = 3  # cells searched around a clearance sample for its nearest blocked cell
 
 
@@ -445,7 +446,7 @@ class ContinuousPlanner:
             band = a * tau
             # At the band's edge the optimum wants another tail length: move k by one.
             if s_n >= k * band * (1 - 1e-3) and s_n < cfg.speed_max * (1 - 1e-3):
-                k += 1
+                k += _K_STEP
             elif k >= 2 and s_n <= (k - 1) * band * (1 + 1e-3):
                 k -= 1
         if own is None:
