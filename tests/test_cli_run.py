@@ -172,8 +172,10 @@ def test_terminal_value_fraction_counts_steps_where_continuous_is_not_worse():
         summary = {k: 0 for k in ("reached_goal", "time_to_goal_s", "path_length_m",
                                   "min_clearance_m", "solve_ms", "fallbacks", "collisions",
                                   "ur_violations")}
+        summary["simulated_s"] = 1.0
         return SimpleNamespace(leader_plan_values=plan, discrete_values=disc,
-                               continuous_values=own, summary=lambda: summary)
+                               continuous_values=own, summary=lambda: summary,
+                               reached_goal=True, fallbacks=np.zeros(plan.size, dtype=bool))
 
     runs = {"discrete": fake([3.0, 2.0], [3.0, 2.0]),
             "continuous": fake([2.0, 1.5, 1.2, 1.0], [2.5, 1.5, 1.1, 1.0 - 1e-12],

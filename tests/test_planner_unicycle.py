@@ -17,7 +17,7 @@ from formopt.scenario import scenario_from_mapping
 from formopt.simulate import simulate
 
 ROBOT = {"model": "unicycle", "offset_m": 0.1, "mass": 4.0, "inertia": 0.08,
-         "force_max": 10.0, "torque_max": 2.0, "heading_rad": 0.0}
+         "force_max": 60.0, "torque_max": 20.0, "heading_rad": 0.0}
 
 
 def _clutter(seed: int, h: float = 0.1) -> OccupancyGrid:

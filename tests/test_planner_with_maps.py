@@ -41,7 +41,10 @@ def test_with_maps_plans_on_the_new_maps():
     assert step.value == pytest.approx(0.5 * kp * float(nf2.value(step.stop_position)),
                                        abs=1e-9)
     # Moving onto the maps is planning on them: the same command as a planner built
-    # for them (a stale NLP, built on the old NF, would optimise the old objective).
-    fresh = make_planner(_config(), flo2, nf2).step(*state)
+    # for them with the same previous command (the receding-horizon cost penalises
+    # command changes); a stale NLP, built on the old NF, would optimise the old one.
+    fresh_planner = make_planner(_config(), flo2, nf2)
+    fresh_planner.previous = first
+    fresh = fresh_planner.step(*state)
     np.testing.assert_array_equal(step.accel, fresh.accel)
     assert step.continuous_value == fresh.continuous_value
