@@ -190,7 +190,10 @@ def main() -> None:
         cont = make_planner(PlannerConfig(kind="continuous", solver=solver, **kw), flo, nf)
         plans, cpu = replay(cont, states)
         solve = np.array([p.solve_s for p in plans])
+        # Replayed on the discrete run's states, the horizon planner cannot shift its own
+        # plan (the states are not its own): every step starts from the discrete seed.
         nlp = np.array([p.nlp_s for p in plans])
+        nlp = nlp[np.isfinite(nlp)]
         le = np.mean([p.continuous_value <= p.discrete_value for p in plans])
         reasons = {}
         for p in plans:
