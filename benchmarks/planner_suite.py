@@ -206,6 +206,8 @@ def limit_time(scenario) -> tuple[float, float]:
     valid = np.isfinite(nf.values) & flo.free
     G = nf_lipschitz(nf.values, valid, nf.resolution_m)
     a_cap = min(a, 0.5 * scenario.planner.kp * G)
+    if L <= 0:
+        raise ValueError("start within the goal tolerance: nothing to measure")
     if L >= v * v / (2 * a_cap) + v * v / (2 * a):
         return L, L / v + v / (2 * a_cap) + v / (2 * a)
     vp = math.sqrt(2 * L / (1 / a_cap + 1 / a))
