@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
+import os
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -25,6 +28,55 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so staged outputs are cleaned up."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
+class _StdoutError(Exception):
+    """Standard output cannot be written (a full disk, /dev/full, an I/O error)."""
+
+
+class _GuardedStdout:
+    """sys.stdout, with write errors (other than a closed pipe) raised as _StdoutError."""
+
+    def __init__(self, stream: object) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)  # type: ignore[attr-defined]
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc.strerror or str(exc)) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()  # type: ignore[attr-defined]
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc.strerror or str(exc)) from None
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._stream, name)
+
+
+def _finite_float(text: str) -> float:
+    """argparse type: a finite float (``nan``/``inf`` and overflowing text refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default=None, help="certification method for the regions (default: exact, "
                    "or the scenario's)")
-    p.add_argument("--resolution", type=float, default=None,
+    p.add_argument("--resolution", type=_finite_float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -63,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("navfn", help="navigation function to a goal")
     p.add_argument("map", metavar="MAP|SCENARIO.toml",
                    help="a map (needs --goal) or a scenario (the NF its run uses)")
-    p.add_argument("--goal", nargs=2, type=float, default=None, metavar=("X", "Y"),
+    p.add_argument("--goal", nargs=2, type=_finite_float, default=None, metavar=("X", "Y"),
                    help="the goal (with a MAP)")
     p.add_argument("--formation", metavar="F.toml",
                    help="plan for the formation's leader in its FLO (default: a point robot)")
@@ -72,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "exact, or the scenario's)")
     p.add_argument("--metric", choices=("octile", "euclidean"), default="octile",
                    help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
-    p.add_argument("--resolution", type=float, default=None,
+    p.add_argument("--resolution", type=_finite_float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="nf.npz|nf.png", help="write the NF (npz arrays or figure)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -82,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO.toml")
     p.add_argument("--planner", choices=PLANNER_KINDS, default=None,
                    help="override the scenario's planner kind")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="override the scenario's [disturbance] seed")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
     p.add_argument("--animate", action="store_true", help="also write an animated GIF")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -93,6 +147,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON on stdout")
 
+    p = sub.add_parser("sweep", help="a campaign of runs over gains, seeds, planners, maps")
+    p.add_argument("spec", metavar="SWEEP.toml")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="sweep directory (runs.csv, runs/, report.md); rerun to resume")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local Dask cluster (default: the cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="use a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--keep", action="store_true",
+                   help="also keep each run's trajectory.npz and figures")
+    p.add_argument("--force", action="store_true", help="discard a DIR made by another sweep")
+    p.add_argument("--json", action="store_true", help="print the counts as JSON on stdout")
+
     p = sub.add_parser("paper", help="reproduce the paper's Section IV example end to end")
     p.add_argument("--out", metavar="DIR", default="paper-output",
                    help="output directory (default: paper-output)")
@@ -103,8 +170,34 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``formopt`` console script."""
     args = build_parser().parse_args(argv)
-    # Warnings (e.g. an ignored map yaw) are one plain line, not a source excerpt.
-    warnings.formatwarning = lambda message, *_a, **_k: f"formopt: warning: {message}\n"
+    if getattr(args, "out", None) == "":
+        sys.stderr.write(f"formopt {args.command}: error: --out: expected a path, got ''\n")
+        return 2
+    numeric: list[str] = []
+    stdout = sys.stdout
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_printer(numeric)
+        previous = _install_sigterm()
+        sys.stdout = _GuardedStdout(stdout)  # type: ignore[assignment]
+        try:
+            code = _dispatch(args)
+            code = _flush_stdout(args.command) or code
+        finally:
+            sys.stdout = stdout
+            from formopt.commands._io import abort_open_outputs
+
+            abort_open_outputs()  # staged outputs of a failed or interrupted command
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+    if code == 0:
+        # NumPy's floating-point warnings matter only beside a result, never before an
+        # error line (a huge gain overflows on its way to a clear refusal).
+        for line in dict.fromkeys(numeric):
+            sys.stderr.write(line)
+    return code
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         module = importlib.import_module(f"formopt.commands.{args.command}")
         return int(module.run(args) or 0)
@@ -114,14 +207,76 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("formopt: interrupted\n")
         return 130
+    except _Terminated:
+        sys.stderr.write("formopt: terminated\n")
+        return 143
     except BrokenPipeError:
+        _silence_stdout()
         return 0
+    except _StdoutError as exc:
+        _silence_stdout()
+        sys.stderr.write(f"formopt {args.command}: error: cannot write to standard output "
+                         f"({exc})\n")
+        return 2
+    except RecursionError as exc:
+        return _internal(args.command, exc, trace=False)
     except Exception as exc:  # noqa: BLE001 -- an internal error: exit 1, keep the trace.
+        return _internal(args.command, exc)
+
+
+def _internal(command: str, exc: BaseException, trace: bool = True) -> int:
+    if trace:
         import traceback
 
         traceback.print_exc()
-        sys.stderr.write(f"formopt {args.command}: internal error: {_one_line(str(exc))}\n")
-        return 1
+    sys.stderr.write(f"formopt {command}: internal error: {_one_line(str(exc))}\n")
+    return 1
+
+
+def _warning_printer(numeric: list[str]):  # noqa: ANN202 -- warnings.showwarning's type
+    """Warnings are one plain line; NumPy's RuntimeWarnings are held until success."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+        text = f"formopt: warning: {_one_line(str(message))}\n"
+        if issubclass(category, RuntimeWarning):
+            numeric.append(text)
+        else:
+            sys.stderr.write(text)
+
+    return show
+
+
+def _install_sigterm():  # noqa: ANN202
+    """SIGTERM cleans up like Ctrl-C (only possible from the main thread)."""
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (e.g. an embedding application)
+        return None
+
+
+def _flush_stdout(command: str) -> int:
+    """Flush stdout now, so a write error (e.g. /dev/full) is an exit 2 line, not noise
+    at interpreter shutdown."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _silence_stdout()
+    except _StdoutError as exc:
+        _silence_stdout()
+        sys.stderr.write(f"formopt {command}: error: cannot write to standard output "
+                         f"({exc})\n")
+        return 2
+    return 0
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush cannot fail again."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 def _one_line(message: str) -> str:

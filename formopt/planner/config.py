@@ -14,6 +14,7 @@ __all__ = ["FALLBACK_WARN_FRACTION", "KINDS", "SOLVERS", "PlannerConfig", "fallb
 
 KINDS = ("discrete", "continuous", "classic")
 SOLVERS = ("sqpmethod", "ipopt")
+_MAX_HORIZON = 100  # control periods; N = 10 builds in ~0.1 s
 # run and compare warn when more than this fraction of control steps fell back.
 FALLBACK_WARN_FRACTION = 0.10
 
@@ -30,7 +31,10 @@ def fallback_warning(planner: str, fallbacks: int, steps: int) -> str | None:
 def _positive(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ScenarioError(f"planner: {name} must be a number, got {value!r}")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:  # an integer with hundreds of digits
+        out = math.inf
     if not (math.isfinite(out) and out > 0):
         raise ScenarioError(f"planner: {name} must be a finite number > 0, got {value!r}")
     return out
@@ -133,6 +137,9 @@ class PlannerConfig:
         object.__setattr__(self, "radii", _count(self.radii, "radii", 1))
         object.__setattr__(self, "arc_pieces", _count(self.arc_pieces, "arc_pieces", 1))
         object.__setattr__(self, "horizon", _count(self.horizon, "horizon", 1))
+        if self.horizon > _MAX_HORIZON:  # the NLP's graph grows with it, built at once
+            raise ScenarioError(f"planner: expected horizon <= {_MAX_HORIZON}, got "
+                                f"{self.horizon}")
         for name in ("running_weight", "kinetic_weight", "smooth_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not (
@@ -140,6 +147,14 @@ class PlannerConfig:
                 raise ScenarioError(f"planner: {name} must be a finite number >= 0, got "
                                     f"{value!r}")
             object.__setattr__(self, name, float(value))
+        from formopt import limits  # sizes refused before any allocation (docs/limits.md)
+
+        if self.candidates > limits.MAX_CANDIDATES or self.arc_pieces > limits.MAX_ARC_PIECES:
+            raise ScenarioError(
+                f"planner: expected angles x radii + 1 <= {limits.MAX_CANDIDATES} and "
+                f"arc_pieces <= {limits.MAX_ARC_PIECES} (docs/limits.md), got "
+                f"{self.angles} x {self.radii} + 1 = {self.candidates} and {self.arc_pieces}"
+            )
         if self.max_iter is not None:
             object.__setattr__(self, "max_iter", _count(self.max_iter, "max_iter", 1))
         if not isinstance(self.solver_options, Mapping):
