@@ -183,7 +183,7 @@ def test_a_solver_that_returns_its_warm_start_is_not_counted_as_its_own(trap):
     assert np.all(np.diff(ro.values) <= V_ROUND)
 
 
-def test_run_warns_when_more_than_a_tenth_of_steps_fell_back(tmp_path):
+def test_run_warns_when_more_than_a_tenth_of_steps_fell_back(tmp_path, capsys):
     import shutil
     from pathlib import Path
 
@@ -199,5 +199,11 @@ def test_run_warns_when_more_than_a_tenth_of_steps_fell_back(tmp_path):
     text = text.replace("duration_s = 60.0", "duration_s = 3.0").replace(
         'kind = "discrete"', 'kind = "continuous"\nsolver_options = { max_iter = 0 }')
     (tmp_path / "s.toml").write_text(text, encoding="utf-8")
-    with pytest.warns(UserWarning, match="did not apply its NLP's solution"):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         assert main(["run", str(tmp_path / "s.toml"), "--json"]) == 0
+    # The CLI prints warnings as one stderr line (or they are recorded, under pytest).
+    said = capsys.readouterr().err + " ".join(str(w.message) for w in caught)
+    assert "did not apply its NLP's solution" in said
