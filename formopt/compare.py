@@ -20,9 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from formopt.planner.config import KINDS
+
 __all__ = ["PLANNERS", "VALUE_TOLERANCE", "SUMMARY_KEYS", "compare", "run_planners"]
 
-PLANNERS = ("discrete", "continuous", "classic")
+PLANNERS = KINDS
 # Values are path lengths (m) times kp/2; the continuous solution is re-evaluated by the
 # same exact code as the discrete one, so ties agree to rounding (~1e-12).
 VALUE_TOLERANCE = 1e-9
@@ -32,23 +34,29 @@ SUMMARY_KEYS = ("reached_goal", "time_to_goal_s", "path_length_m", "min_clearanc
 
 def compare(results: dict[str, Any]) -> dict[str, Any]:
     """The comparison object (``--json``) from runs keyed by planner kind."""
+    from formopt.planner.diagnose import run_figures
+
     out: dict[str, Any] = {
-        "planners": {k: {key: r.summary()[key] for key in SUMMARY_KEYS}
+        "planners": {k: {**{key: r.summary()[key] for key in SUMMARY_KEYS}, **run_figures(r)}
                      for k, r in results.items()},
         "terminal_values": {k: [float(v) for v in r.leader_plan_values]
                             for k, r in results.items() if k != "classic"},
     }
     cont = results.get("continuous")
-    if cont is not None and cont.leader_plan_values.size:
-        le = cont.leader_plan_values <= cont.discrete_values + VALUE_TOLERANCE
+    # The receding-horizon planner computes the discrete best only when it has no
+    # shifted plan to start from: compare on those steps (NaN elsewhere).
+    known = None if cont is None else np.isfinite(cont.discrete_values)
+    if cont is not None and known.any():
+        disc = cont.discrete_values[known]
+        le = cont.leader_plan_values[known] <= disc + VALUE_TOLERANCE
         out["terminal_value_le_discrete_fraction"] = float(le.mean())
         out["terminal_value_gain_median"] = float(
-            np.median(cont.discrete_values - cont.leader_plan_values))
+            np.median(disc - cont.leader_plan_values[known]))
         # The solver's own solution, before any fallback: how often the NLP alone is at
         # least as good as the sampled window (a failed or unchecked solve counts as not).
-        own = np.nan_to_num(cont.continuous_values, nan=np.inf)
+        own = np.nan_to_num(cont.continuous_values[known], nan=np.inf)
         out["solver_value_le_discrete_fraction"] = float(
-            (own <= cont.discrete_values + VALUE_TOLERANCE).mean())
+            (own <= disc + VALUE_TOLERANCE).mean())
     else:
         out["terminal_value_le_discrete_fraction"] = None
         out["solver_value_le_discrete_fraction"] = None

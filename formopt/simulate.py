@@ -231,11 +231,11 @@ def simulate(scenario: Scenario, setup: Setup | None = None, *,
     ValueError
         ``setup`` was prepared for another scenario.
     """
-    from formopt.planner import make_planner
+    from formopt.planner import KINDS, make_planner
 
     kind = scenario.planner.kind if planner_kind is None else planner_kind
-    if kind not in ("discrete", "continuous", "classic"):
-        raise ScenarioError(f"planner: expected discrete, continuous or classic, got {kind!r}")
+    if kind not in KINDS:
+        raise ScenarioError(f"planner: expected one of {', '.join(KINDS)}, got {kind!r}")
     wall0 = time.perf_counter()
     if setup is None:
         setup = prepare(scenario)
