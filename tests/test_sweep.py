@@ -390,7 +390,8 @@ def test_resume_after_sigint_no_duplicate_no_missing_row(room, sig):
     assert p.poll() is None, "the sweep ended before it could be interrupted"
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err.decode()[-500:]
+    assert p.returncode == (130 if sig == signal.SIGINT else 143), err.decode()[-500:]
+    assert b"Traceback" not in err
     first = _rows(out / "runs.csv")
     assert 2 <= len(first) < N_RESUME
     assert (out / "runs.csv").read_bytes().endswith(b"\n")

@@ -8,18 +8,11 @@ the same command resumes: completed runs are skipped.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-from typing import Any
 
 from formopt.commands._io import print_json
 
 __all__ = ["run"]
-
-
-def _terminate(signum: int, frame: Any) -> None:
-    # SIGTERM ends a sweep the way Ctrl-C does: finished rows stay, nothing half-written.
-    raise KeyboardInterrupt
 
 
 def run(args: argparse.Namespace) -> int:
@@ -27,12 +20,10 @@ def run(args: argparse.Namespace) -> int:
     from formopt.sweep import SweepOutcome, run_sweep
 
     outcome = SweepOutcome()
-    old = signal.signal(signal.SIGTERM, _terminate)
-    try:
-        run_sweep(args.spec, args.out, workers=args.workers, scheduler=args.scheduler,
-                  keep=args.keep, force=args.force, progress=True, outcome=outcome)
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    # Ctrl-C and SIGTERM (raised in the main thread by formopt.cli) unwind through
+    # run_sweep: queued runs are cancelled, finished rows stay, nothing is half-written.
+    run_sweep(args.spec, args.out, workers=args.workers, scheduler=args.scheduler,
+              keep=args.keep, force=args.force, progress=True, outcome=outcome)
     summary = outcome.to_dict()
     if args.json:
         print_json(summary)
