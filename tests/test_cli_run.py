@@ -79,7 +79,7 @@ def test_run_animate_writes_a_gif(trap, tmp_path, capsys):
     ("old", "new", "match"),
     [
         ("dt_s = 0.01", "dt_s = 0.01\nspeed = 2", "unknown key 'speed'"),
-        ("kind = \"discrete\"", "kind = \"discrete\"\nhorizon = 3", "unknown key 'horizon'"),
+        ("kind = \"discrete\"", "kind = \"discrete\"\nlookahead = 3", "unknown key 'lookahead'"),
         ("duration_s = 20.0", "duration_s = \"long\"", "duration_s: expected a number"),
         ("maps/u_trap.npz", "maps/nowhere.npz", "no such map"),
         ("start = [2.0, 4.0]", "start = [6.1, 4.0]", r"start \[6.1, 4.0\] lies in an obstacle"),
@@ -172,8 +172,10 @@ def test_terminal_value_fraction_counts_steps_where_continuous_is_not_worse():
         summary = {k: 0 for k in ("reached_goal", "time_to_goal_s", "path_length_m",
                                   "min_clearance_m", "solve_ms", "fallbacks", "collisions",
                                   "ur_violations")}
+        summary["simulated_s"] = 1.0
         return SimpleNamespace(leader_plan_values=plan, discrete_values=disc,
-                               continuous_values=own, summary=lambda: summary)
+                               continuous_values=own, summary=lambda: summary,
+                               reached_goal=True, fallbacks=np.zeros(plan.size, dtype=bool))
 
     runs = {"discrete": fake([3.0, 2.0], [3.0, 2.0]),
             "continuous": fake([2.0, 1.5, 1.2, 1.0], [2.5, 1.5, 1.1, 1.0 - 1e-12],
