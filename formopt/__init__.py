@@ -17,10 +17,18 @@ from formopt.exceptions import (
     ScenarioError,
     SolverError,
 )
-from formopt.formation import Formation, Robot, formation_from_mapping, load_formation
-from formopt.grid import OccupancyGrid
 
 __version__ = "0.1.0"
+
+# NumPy-backed names load on first use (PEP 562), so ``import formopt`` (and the CLI's
+# start-up, which guards Ctrl-C only once its own module runs) stays instant.
+_LAZY = {
+    "Formation": "formopt.formation",
+    "Robot": "formopt.formation",
+    "formation_from_mapping": "formopt.formation",
+    "load_formation": "formopt.formation",
+    "OccupancyGrid": "formopt.grid",
+}
 
 __all__ = [
     "__version__",
@@ -37,3 +45,15 @@ __all__ = [
     "load_formation",
     "OccupancyGrid",
 ]
+
+
+def __getattr__(name: str) -> object:
+    """Load the NumPy-backed public names on first use."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'formopt' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
