@@ -83,11 +83,14 @@ _BYTE_LANES = np.uint64(0x0101010101010101)
 _BIT_SHIFTS = np.arange(8, dtype=np.uint64)[:, None]
 
 
-def _unpack_rows_strided(packed: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`_pack_rows_strided`: a bool array of ``8·words`` rows."""
+def _unpack_rows_strided(packed: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Inverse of :func:`_pack_rows_strided`: a bool array of ``8·words`` rows.
+
+    ``out``: an optional C-contiguous uint8 buffer of ``8·words × cols`` to fill.
+    """
     s, n = packed.shape
     p64 = packed.reshape(-1).view(np.uint64)
-    out = np.empty((8, s * n), dtype=np.uint8)
+    out = np.empty((8, s * n), dtype=np.uint8) if out is None else out.reshape(8, s * n)
     for j in range(8):
         o64 = out[j].view(np.uint64)
         np.right_shift(p64, np.uint64(j), out=o64)
@@ -147,12 +150,22 @@ def _blocked_bits(
     blocks of a sparse table ``T_j[c] = OR(src[c : c + 2^j])`` along the columns; runs
     of kernel rows are OR-reduced through one strided view each.
     """
+    return _blocked_bits_many(occupied, unknown, (tuple(kernels),))[0]
+
+
+def _blocked_bits_many(
+    occupied: np.ndarray, unknown: np.ndarray | None,
+    kernel_sets: Sequence[Sequence[CellSpans]],
+) -> np.ndarray:
+    """:func:`_blocked_bits` for several kernel sets on one source: packed once.
+
+    The packing and the sparse table depend only on the source and the sets' union
+    extent, so many small kernel sets (the heading bins of a lifted FLO) share them.
+    Returns a ``(sets, rows, cols)`` bool array.
+    """
     rows, cols = occupied.shape
-    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
-    va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
-    vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
-    if va1 <= va0 or vb1 <= vb0:
-        return np.ones((rows, cols), dtype=bool)
+    sets = [tuple(ks) for ks in kernel_sets]
+    dr_min, dr_max, lo_min, hi_max = _extent([k for ks in sets for k in ks])
     words = -(-rows // 8)
     while (words * cols) % 8:  # whole 64-bit lanes for packing and shifting
         words += 1
@@ -176,7 +189,7 @@ def _blocked_bits(
             _shift_bytes(x, qv, y3[i])
     y = y3.reshape(-1, cols)
     base_row = g0 * words
-    widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
+    widths = [int((k.hi - k.lo).max()) + 1 for ks in sets for k in ks]
     tables = [y]
     while 2 ** len(tables) <= max(widths):
         step, prev = 2 ** (len(tables) - 1), tables[-1]
@@ -184,11 +197,26 @@ def _blocked_bits(
         np.bitwise_or(prev[:, :-step], prev[:, step:], out=t[:, :-step])
         t[:, -step:] = prev[:, -step:]
         tables.append(t)
+    row = np.arange(8 * words).reshape(8, words)  # row[k, w] = leader row of bit k, byte w
+    res = np.empty((len(sets), 8 * words, cols), dtype=np.uint8)
+    for q, ks in enumerate(sets):
+        _accumulate(tables, base_row, words, rows, cols, row, ks, res[q])
+    return res[:, :rows].view(bool)
+
+
+def _accumulate(tables: list[np.ndarray], base_row: int, words: int, rows: int, cols: int,
+                row: np.ndarray, kernels: tuple[CellSpans, ...], out: np.ndarray) -> None:
+    """OR every lookup of ``kernels`` from the shared sparse table; unpack into ``out``."""
+    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
+    va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
+    vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
+    if va1 <= va0 or vb1 <= vb0:
+        out[...] = 1
+        return
     # Leader cells whose kernel leaves the map see outside space: all their bits set.
     acc = np.zeros((words, cols), dtype=np.uint8)
     acc[:, :vb0] = 255
     acc[:, vb1:] = 255
-    row = np.arange(8 * words).reshape(8, words)  # row[k, w] = leader row of bit k, byte w
     bad = (row < va0) | (row >= va1)
     acc |= (bad * (1 << np.arange(8))[:, None]).sum(axis=0).astype(np.uint8)[:, None]
     win = acc[:, vb0:vb1]
@@ -205,7 +233,8 @@ def _blocked_bits(
                 strides=(s0, s1, s0, s1),
             )
             win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
-        return _unpack_rows_strided(acc)[:rows]
+        _unpack_rows_strided(acc, out)
+        return
     tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
     for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
         t = tables[j]
@@ -224,7 +253,7 @@ def _blocked_bits(
         )
         np.bitwise_or.reduce(run, axis=0, out=tmp)
         win |= tmp
-    return _unpack_rows_strided(acc)[:rows]
+    _unpack_rows_strided(acc, out)
 
 
 @functools.lru_cache(maxsize=64)

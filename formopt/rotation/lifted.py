@@ -26,18 +26,19 @@ The over-approximation is at most one cell diagonal (``h√2``) plus the samplin
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from formopt._dilate import _blocked_bits
+from formopt._dilate import _blocked_bits, _blocked_bits_many
 from formopt.exceptions import FormoptError, MapError
 from formopt.flo import CellSpans, Disc, boundary_tolerance
 from formopt.grid import OccupancyGrid
 
-__all__ = ["LiftedFLO", "lifted_obstacles", "sweep_kernel", "heading_bin_edges"]
+__all__ = ["LiftedFLO", "lifted_obstacles", "sweep_kernels", "heading_bin_edges"]
 
 _GAP = 0.25  # sampling gap of the centre set, in cells
 
@@ -49,43 +50,64 @@ def heading_bin_edges(bins: int) -> np.ndarray:
     return np.stack([c - d / 2, c + d / 2], axis=1)
 
 
-def sweep_kernel(offset: tuple[float, float], headings: tuple[float, float],
-                 scales: tuple[float, float], h: float) -> CellSpans:
-    """Shifts ``(dr, dc)`` to the cells that may hold ``p + s R(θ) D⁰`` (``p`` in the cell).
+@functools.lru_cache(maxsize=64)
+def _cached_kernels(offset: tuple[float, float], extra: float, bins: int,
+                    scales: tuple[float, float], h: float) -> tuple[CellSpans, ...]:
+    """Memoised :func:`sweep_kernels` over all bins: sensing updates reuse the kernels."""
+    return tuple(sweep_kernels(offset, extra, heading_bin_edges(bins), scales, h))
 
-    A superset of ``{(dr, dc) : |dc·h - c_x| < h, |dr·h - c_y| < h for some c}`` over
-    ``θ ∈ headings``, ``s ∈ scales``: samples ``c_k`` within ``g/2`` of every centre
-    (``g = h/4``) and the test ``|dc·h - c_kx| <= h + g/2`` (plus rounding slack).
+
+def sweep_kernels(offset: tuple[float, float], extra: float, heading_bins: np.ndarray,
+                  scales: tuple[float, float], h: float) -> list[CellSpans]:
+    """Per heading bin, shifts ``(dr, dc)`` to the cells that may hold ``p + c + u``.
+
+    ``p`` in the leader cell, ``c = s R(θ) D⁰`` with ``θ`` in the bin and ``s`` in
+    ``scales``, ``‖u‖ <= extra``: a superset of the shifts whose closed box
+    ``[dc·h ± h] × [dr·h ± h]`` (the differences of two cells) lies within ``extra``
+    of some ``c``. Centres are sampled within ``g/2`` of every ``c`` (``g = h/4``) and the
+    test is ``dist(box, c_k) <= extra + g/2`` (plus rounding slack); each row keeps the
+    hull of its members.
     """
     dx, dy = float(offset[0]), float(offset[1])
     norm = math.hypot(dx, dy)
+    nb = heading_bins.shape[0]
     if norm == 0.0:
-        return CellSpans(np.array([0]), np.array([0]), np.array([0]))
+        k = (CellSpans(np.array([0]), np.array([0]), np.array([0])) if extra == 0
+             else Disc((0.0, 0.0), extra).cell_spans(h))
+        return [k] * nb
     g = _GAP * h
-    (ta, tb), (sa, sb) = headings, scales
+    sa, sb = scales
+    widths = heading_bins[:, 1] - heading_bins[:, 0]
     # ‖f(θ,s) - f(θ',s')‖ <= ‖D‖ (|s - s'| + s_max |θ - θ'|): each term below g/4
-    nt = max(2, math.ceil((tb - ta) * norm * sb / (g / 2)) + 1)
+    nt = max(2, math.ceil(float(widths.max()) * norm * sb / (g / 2)) + 1)
     ns = max(2, math.ceil((sb - sa) * norm / (g / 2)) + 1) if sb > sa else 1
-    th = np.linspace(ta, tb, nt)
+    u = np.linspace(0.0, 1.0, nt)
+    th = heading_bins[:, :1] + widths[:, None] * u[None, :]           # (nb, nt)
     sc = np.linspace(sa, sb, ns)
-    S, T = np.meshgrid(sc, th, indexing="ij")
-    cx = (S * (np.cos(T) * dx - np.sin(T) * dy)).ravel()
-    cy = (S * (np.sin(T) * dx + np.cos(T) * dy)).ravel()
-    reach = h + g / 2 + boundary_tolerance(h, (dx, dy), norm * sb)
-    r_lo = math.floor((cy.min() - reach) / h)
-    r_hi = math.ceil((cy.max() + reach) / h)
-    drs, lo, hi = [], [], []
-    for dr in range(r_lo, r_hi + 1):
-        sel = np.abs(dr * h - cy) <= reach
-        if not sel.any():
-            continue
-        c0 = math.ceil((cx[sel].min() - reach) / h)
-        c1 = math.floor((cx[sel].max() + reach) / h)
-        if c0 <= c1:  # per row, the hull of the members: a superset
-            drs.append(dr)
-            lo.append(c0)
-            hi.append(c1)
-    return CellSpans(np.array(drs), np.array(lo), np.array(hi))
+    T = np.repeat(th[:, None, :], ns, axis=1).reshape(nb, -1)         # (nb, ns·nt)
+    S = np.repeat(sc[None, :, None], nt, axis=2).reshape(1, -1)
+    cx = S * (np.cos(T) * dx - np.sin(T) * dy)
+    cy = S * (np.sin(T) * dx + np.cos(T) * dy)
+    tol = boundary_tolerance(h, (dx, dy), norm * sb + extra)
+    reach = extra + g / 2 + tol
+    r_lo = np.floor((cy.min(axis=1) - h - reach) / h).astype(np.int64)
+    r_hi = np.ceil((cy.max(axis=1) + h + reach) / h).astype(np.int64)
+    nr = int((r_hi - r_lo).max()) + 1
+    drs = r_lo[:, None] + np.arange(nr)[None, :]                      # (nb, nr)
+    gy = np.maximum(0.0, np.abs(drs[:, :, None] * h - cy[:, None, :]) - h)
+    # the row's column interval of each sample: |dc·h - cx| <= h + sqrt(reach² - gy²)
+    member = gy <= reach
+    half = np.sqrt(np.maximum(reach * reach - gy * gy, 0.0))
+    lo_x = np.where(member, cx[:, None, :] - h - half, np.inf).min(axis=2)
+    hi_x = np.where(member, cx[:, None, :] + h + half, -np.inf).max(axis=2)
+    out = []
+    for b in range(nb):
+        ok = np.isfinite(lo_x[b])
+        lo = np.ceil(lo_x[b][ok] / h).astype(np.int64)
+        hi = np.floor(hi_x[b][ok] / h).astype(np.int64)
+        good = lo <= hi
+        out.append(CellSpans(drs[b][ok][good], lo[good], hi[good]))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,24 +208,25 @@ def lifted_obstacles(grid: OccupancyGrid, offsets: Sequence[tuple[float, float]]
         raise FormoptError(f"lifted flo: bad scale range {scale} / levels {scale_levels}")
     h = grid.resolution_m
     unknown = grid.unknown if unknown_as_occupied else None
-    # stage 1: one exact single-disc FLO per distinct radius
-    base = {r: _blocked_bits(grid.occupied, unknown, (Disc((0.0, 0.0), r).cell_spans(h),))
-            for r in sorted(set(rho.tolist()))}
+    # stage 1: ONE exact single-disc FLO at the smallest radius; robot i's extra
+    # ρ_i - ρ_0 joins its swept centre set (disc(ρ_i) = disc(ρ_i - ρ_0) ⊕ disc(ρ_0))
+    r0 = float(rho.min())
+    base = _blocked_bits(grid.occupied, unknown, (Disc((0.0, 0.0), r0).cell_spans(h),))
     edges = heading_bin_edges(heading_bins)
     sedges = np.linspace(s_min, s_max, scale_levels + 1)
-    out = np.zeros((scale_levels, heading_bins) + grid.shape, dtype=bool)
-    still = np.hypot(D[:, 0], D[:, 1]) == 0  # the leader: heading-independent
+    norms = np.hypot(D[:, 0], D[:, 1])
+    # a still robot at the base radius needs O itself: the (0, 0) kernel
+    movers = [i for i in range(rho.size) if norms[i] > 0 or rho[i] > r0]
+    if len(movers) < rho.size:
+        movers.append(int(np.nonzero((norms == 0) & (rho == r0))[0][0]))
+    levels = []
     for lv in range(scale_levels):
         srange = (float(sedges[lv]), float(sedges[lv + 1]))
-        for k in range(heading_bins):
-            acc = out[lv, k]
-            for r, o in base.items():
-                sel = (rho == r) & ~still
-                if np.any(still & (rho == r)):
-                    acc |= o
-                if sel.any():
-                    ks = tuple(sweep_kernel(tuple(D[i]), tuple(edges[k]), srange, h)
-                               for i in np.nonzero(sel)[0])
-                    acc |= _blocked_bits(o, None, ks)
+        per = [_cached_kernels((float(D[i, 0]), float(D[i, 1])), float(rho[i]) - r0,
+                               heading_bins, srange, h) for i in movers]
+        sets = [tuple(p[k] for p in per) for k in range(heading_bins)]
+        # stage 2: one packing of O and one sparse table shared by every bin
+        levels.append(_blocked_bits_many(base, None, sets))
+    out = levels[0][None] if scale_levels == 1 else np.stack(levels)
     out.setflags(write=False)
     return LiftedFLO(grid, out, edges, sedges)
