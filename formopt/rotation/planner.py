@@ -138,6 +138,59 @@ class RotatingPlanner:
                          for a in self.accels for x in self.alphas for y in self.sdds]
         g = nf.lifted.grid
         self.h = g.resolution_m
+        # summed-area table per bin: any blocked cell in a box in O(1), vectorised
+        b = nf.lifted.blocked.astype(np.int32)
+        self.sat = np.zeros(b.shape[:2] + (g.rows + 1, g.cols + 1), dtype=np.int32)
+        self.sat[:, :, 1:, 1:] = b.cumsum(axis=2).cumsum(axis=3)
+        cmd = self.commands
+        self._A = np.array([c[0] for c in cmd])
+        self._AL = np.array([c[1] for c in cmd])
+        self._SD = np.array([c[2] for c in cmd])
+        self._HOLD = np.array([c[3] for c in cmd])
+
+    def _bins(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heading bins of ``theta ∓ ε`` (both neighbours at a bin edge)."""
+        K = self.nf.lifted.heading_bins
+        d = 2 * math.pi / K
+        eps = 1e-9 * (1 + np.abs(theta))
+        return tuple(np.floor((theta + e + d / 2) / d).astype(np.int64) % K
+                     for e in (-eps, eps))
+
+    def _levels(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Scale levels of ``s ∓ ε``; -1 outside the range."""
+        se = self.nf.lifted.scale_edges
+        out = []
+        for e in (-1e-12, 1e-12):
+            lv = np.clip(np.searchsorted(se, s + e, side="right") - 1, 0, se.size - 2)
+            out.append(np.where((s >= se[0] - 1e-12) & (s <= se[-1] + 1e-12), lv, -1))
+        return tuple(out)
+
+    def rest_values(self, pose: Pose) -> np.ndarray:
+        """``V`` at rest of every sampled command from ``pose`` (vectorised)."""
+        a_max, al_max, sd_max = self.limits
+        H = self._HOLD[:, None]
+        v1 = pose.v + self._A * H
+        x1 = pose.p + pose.v * H + 0.5 * self._A * H * H
+        rest = x1 + v1 * np.hypot(v1[:, 0], v1[:, 1])[:, None] / (2 * a_max)
+        hold = self._HOLD
+        w1 = pose.omega + self._AL * hold
+        th = pose.theta + pose.omega * hold + 0.5 * self._AL * hold**2 + w1 * np.abs(w1) / (
+            2 * al_max)
+        sd1 = pose.sdot + self._SD * hold
+        sc = pose.s + pose.sdot * hold + 0.5 * self._SD * hold**2 + sd1 * np.abs(sd1) / (
+            2 * sd_max)
+        g = self.nf.lifted.grid
+        x0, y0 = g.origin_xy
+        c = np.floor((rest[:, 0] - x0) / self.h).astype(np.int64)
+        r = np.floor((rest[:, 1] - y0) / self.h).astype(np.int64)
+        inside = (r >= 0) & (r < g.rows) & (c >= 0) & (c < g.cols)
+        rr, cc = np.where(inside, r, 0), np.where(inside, c, 0)
+        val = np.full(len(hold), -np.inf)
+        for kk in self._bins(th):
+            for lv in self._levels(sc):
+                v = self.nf.value[np.maximum(lv, 0), kk, rr, cc]
+                val = np.maximum(val, np.where(lv >= 0, v, np.inf))
+        return np.where(inside, 0.5 * self.kp * val, np.inf)
 
     def value(self, xy, theta: float, s: float) -> float:
         """``V`` at rest: ``(kp/2) NF``."""
@@ -179,24 +232,28 @@ class RotatingPlanner:
         bulge_t = al_max * step * step / 8 + 1e-12
         g = lifted.grid
         x0, y0 = g.origin_xy
-        blocked = lifted.blocked
         p, th, sc = q["p"], q["theta"], q["s"]
-        for k in range(n - 1):
-            lo = np.minimum(p[k], p[k + 1]) - bulge_p
-            hi = np.maximum(p[k], p[k + 1]) + bulge_p
-            c0, c1 = math.floor((lo[0] - x0) / self.h), math.floor((hi[0] - x0) / self.h)
-            r0, r1 = math.floor((lo[1] - y0) / self.h), math.floor((hi[1] - y0) / self.h)
-            if c0 < 0 or r0 < 0 or c1 >= g.cols or r1 >= g.rows:
-                return False
-            t_lo = min(th[k], th[k + 1]) - bulge_t
-            t_hi = max(th[k], th[k + 1]) + bulge_t
-            s_a, s_b = min(sc[k], sc[k + 1]), max(sc[k], sc[k + 1])
-            bins = set(lifted.bins_of(t_lo, s_a)) | set(lifted.bins_of(t_hi, s_b)) | set(
-                lifted.bins_of(t_lo, s_b)) | set(lifted.bins_of(t_hi, s_a))
-            if not bins:
-                return False
-            for lv, kk in bins:
-                if blocked[lv, kk, r0:r1 + 1, c0:c1 + 1].any():
+        lo = np.minimum(p[:-1], p[1:]) - bulge_p
+        hi = np.maximum(p[:-1], p[1:]) + bulge_p
+        c0 = np.floor((lo[:, 0] - x0) / self.h).astype(np.int64)
+        c1 = np.floor((hi[:, 0] - x0) / self.h).astype(np.int64)
+        r0 = np.floor((lo[:, 1] - y0) / self.h).astype(np.int64)
+        r1 = np.floor((hi[:, 1] - y0) / self.h).astype(np.int64)
+        if c0.min() < 0 or r0.min() < 0 or c1.max() >= g.cols or r1.max() >= g.rows:
+            return False
+        t_lo = np.minimum(th[:-1], th[1:]) - bulge_t
+        t_hi = np.maximum(th[:-1], th[1:]) + bulge_t
+        s_lo, s_hi = np.minimum(sc[:-1], sc[1:]), np.maximum(sc[:-1], sc[1:])
+        ks = [self._bins(t) for t in (t_lo, t_hi)]
+        ls = [self._levels(x) for x in (s_lo, s_hi)]
+        if any((x < 0).any() for pair in ls for x in pair):
+            return False
+        sat = self.sat
+        for kk in (ks[0][0], ks[0][1], ks[1][0], ks[1][1]):
+            for lv in (ls[0][0], ls[0][1], ls[1][0], ls[1][1]):
+                n_b = (sat[lv, kk, r1 + 1, c1 + 1] - sat[lv, kk, r0, c1 + 1]
+                       - sat[lv, kk, r1 + 1, c0] + sat[lv, kk, r0, c0])
+                if n_b.any():
                     return False
         return True
 
@@ -216,16 +273,15 @@ class RotatingPlanner:
             leave safely, e.g. a blocked start pose).
         """
         current_value = math.inf if previous is None else previous[0].value
+        vals = self.rest_values(pose)
+        keep = np.nonzero(vals <= current_value + 1e-12)[0]
+        # ties: the shorter plan first (replanning sooner), then sampling order
+        order = keep[np.lexsort((keep, self._HOLD[keep], vals[keep]))]
         cands = []
-        for a, al, sdd, hold in self.commands:
-            plan = Plan(pose, a, float(al), float(sdd), hold, self.limits, math.inf)
-            end = plan.at(np.array([1e6]))  # at rest
-            val = self.value(end["p"][0], float(end["theta"][0]), float(end["s"][0]))
-            plan.value = val
-            if val <= current_value + 1e-12:
-                # ties: the shorter plan first (replanning sooner)
-                cands.append((val, hold, len(cands), plan))
-        cands.sort(key=lambda c: c[:3])
+        for i in order.tolist():
+            plan = Plan(pose, self._A[i], float(self._AL[i]), float(self._SD[i]),
+                        float(self._HOLD[i]), self.limits, float(vals[i]))
+            cands.append((float(vals[i]), 0, 0, plan))
         for val, _, _, plan in cands:
             if previous is not None and val >= current_value:
                 break  # no better than braking on: keep the checked plan
