@@ -45,10 +45,10 @@ def corridor() -> OccupancyGrid:
     return OccupancyGrid(occ, 0.1)
 
 
-def worst_disturbance(seed: int):
+def worst_disturbance(seed: int, formation: Formation = FORMATION):
     rng = np.random.default_rng(seed)
-    K = np.array([r.disturbance for r in FORMATION.robots])
-    state = {"w": rng.normal(size=(FORMATION.n, 2))}
+    K = np.array([r.disturbance for r in formation.robots])
+    state = {"w": rng.normal(size=(formation.n, 2))}
 
     def w(k, n):
         if rng.random() < 0.02:  # bang-bang at the bound, random switching directions
@@ -133,3 +133,46 @@ def test_planner_step_time(setup):
                     float(end["omega"][0]), float(end["s"][0]), float(end["sdot"][0]))
     print(f"rotating planner step median {np.median(times) * 1e3:.1f} ms")
     assert np.median(times) < 2.0  # generous on the shared machine; see the report
+
+
+TRIANGLE = Formation(robots=(
+    Robot("lead", disturbance=0.0, body_radius=0.12),
+    Robot("l", parent="lead", offset=(-1.2, 0.9), kp=9.0, kd=5.0, disturbance=0.03,
+          body_radius=0.12),
+    Robot("r", parent="lead", offset=(-1.2, -0.9), kp=9.0, kd=5.0, disturbance=0.03,
+          body_radius=0.12)), mode="broadcast", leader_accel_max=0.3)
+SHRINK = FormationMotion(scale=(0.4, 1.0), scale_rate_max=0.05, scale_accel_max=0.05)
+
+
+def gap_map() -> OccupancyGrid:
+    occ = np.zeros((60, 110), dtype=bool)
+    occ[:, 50:54] = True
+    occ[20:40, 50:54] = False  # a 2 m gap: the full triangle (2.14 m wide) cannot pass
+    return OccupancyGrid(occ, 0.1)
+
+
+def test_a_triangle_shrinks_through_a_gap_and_grows_back():
+    cert = certify_rotating(TRIANGLE, SHRINK)
+    cert.check()
+    cert.require_separation()
+    grid = gap_map()
+    rho = [r + b for r, b in zip(cert.radius, cert.body_radius, strict=True)]
+    flo = leader_obstacles(grid, [Disc(o, r) for o, r in
+                                  zip(cert.offset_from_leader, rho, strict=True)])
+    start, goal = (2.0, 3.0), (9.5, 3.0)
+    nf0 = navigation_function(grid, goal, free=flo.free)
+    r, c = (int(x) for x in grid.cell_of(np.array(start)))
+    assert not math.isfinite(float(nf0.values[r, c]))  # fixed shape: not connected
+    lifted = lifted_obstacles(grid, cert.offset_from_leader, rho, fixed_heading=0.0,
+                              scale=SHRINK.scale, scale_levels=4)
+    nf = lifted_navigation_function(lifted, goal, goal_scale=1.0, start=(start, 0.0, 1.0),
+                                    scale_cost=2.0)
+    planner = RotatingPlanner(nf, SHRINK, accel_max=0.3, speed_max=0.5, period_s=0.5)
+    run = run_rotating(TRIANGLE, planner, Pose(np.array(start), np.zeros(2), 0.0, 0.0, 1.0,
+                                               0.0), goal, duration_s=120.0,
+                       disturbance=worst_disturbance(5, TRIANGLE))
+    assert run.reached
+    assert np.all(run.deviation <= np.array(cert.radius)[None] + 1e-9)
+    assert run.clearance.min() > 0
+    assert np.all(np.diff(run.values) <= 1e-12)
+    assert run.scale.min() < 0.75 and run.scale[-1] >= 0.75  # shrank, then grew back

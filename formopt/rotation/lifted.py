@@ -121,12 +121,15 @@ class LiftedFLO:
     heading_edges : ndarray, (heading_bins, 2)
         Each bin's closed heading interval, rad.
     scale_edges : ndarray, (scale_levels + 1,)
+    fixed_heading : float or None
+        Set when the formation does not rotate: one bin, this heading only.
     """
 
     grid: OccupancyGrid
     blocked: np.ndarray
     heading_edges: np.ndarray
     scale_edges: np.ndarray
+    fixed_heading: float | None = None
 
     @property
     def heading_bins(self) -> int:
@@ -140,6 +143,8 @@ class LiftedFLO:
 
     def heading_bin(self, theta: float) -> int:
         """The bin whose interval holds ``theta`` (rad, any turn)."""
+        if self.fixed_heading is not None:
+            return 0
         d = 2 * math.pi / self.heading_bins
         return int(math.floor((theta + d / 2) / d)) % self.heading_bins
 
@@ -150,6 +155,8 @@ class LiftedFLO:
         only called free if it is free in every bin it may belong to.
         """
         eps = 1e-9 * (1 + abs(theta))
+        if self.fixed_heading is not None and abs(theta - self.fixed_heading) > eps:
+            return []
         ks = {self.heading_bin(theta - eps), self.heading_bin(theta + eps)}
         se = self.scale_edges
         if not se[0] - 1e-12 <= scale <= se[-1] + 1e-12:
@@ -174,6 +181,7 @@ class LiftedFLO:
 def lifted_obstacles(grid: OccupancyGrid, offsets: Sequence[tuple[float, float]],
                      radii: Sequence[float], *, heading_bins: int = 36,
                      scale: tuple[float, float] = (1.0, 1.0), scale_levels: int = 1,
+                     fixed_heading: float | None = None,
                      unknown_as_occupied: bool = True) -> LiftedFLO:
     """The lifted FLO of robots with offsets ``D_i⁰`` and region radii ``ρ_i``.
 
@@ -187,6 +195,9 @@ def lifted_obstacles(grid: OccupancyGrid, offsets: Sequence[tuple[float, float]]
         UR radius + body radius per robot (e.g. from a rotating certificate).
     heading_bins, scale, scale_levels :
         ``heading_bins`` bins over a full turn; ``scale_levels`` bins over ``scale``.
+    fixed_heading : float, optional
+        A formation that does not rotate: one bin holding only this heading (rad);
+        ``heading_bins`` is then ignored.
     unknown_as_occupied : bool
 
     Returns
@@ -212,7 +223,11 @@ def lifted_obstacles(grid: OccupancyGrid, offsets: Sequence[tuple[float, float]]
     # ρ_i - ρ_0 joins its swept centre set (disc(ρ_i) = disc(ρ_i - ρ_0) ⊕ disc(ρ_0))
     r0 = float(rho.min())
     base = _blocked_bits(grid.occupied, unknown, (Disc((0.0, 0.0), r0).cell_spans(h),))
-    edges = heading_bin_edges(heading_bins)
+    if fixed_heading is not None:
+        heading_bins = 1
+        edges = np.array([[float(fixed_heading)] * 2])
+    else:
+        edges = heading_bin_edges(heading_bins)
     sedges = np.linspace(s_min, s_max, scale_levels + 1)
     norms = np.hypot(D[:, 0], D[:, 1])
     # a still robot at the base radius needs O itself: the (0, 0) kernel
@@ -222,11 +237,16 @@ def lifted_obstacles(grid: OccupancyGrid, offsets: Sequence[tuple[float, float]]
     levels = []
     for lv in range(scale_levels):
         srange = (float(sedges[lv]), float(sedges[lv + 1]))
-        per = [_cached_kernels((float(D[i, 0]), float(D[i, 1])), float(rho[i]) - r0,
-                               heading_bins, srange, h) for i in movers]
+        if fixed_heading is None:
+            per = [_cached_kernels((float(D[i, 0]), float(D[i, 1])), float(rho[i]) - r0,
+                                   heading_bins, srange, h) for i in movers]
+        else:
+            per = [sweep_kernels(tuple(D[i]), float(rho[i]) - r0, edges, srange, h)
+                   for i in movers]
         sets = [tuple(p[k] for p in per) for k in range(heading_bins)]
         # stage 2: one packing of O and one sparse table shared by every bin
         levels.append(_blocked_bits_many(base, None, sets))
     out = levels[0][None] if scale_levels == 1 else np.stack(levels)
     out.setflags(write=False)
-    return LiftedFLO(grid, out, edges, sedges)
+    return LiftedFLO(grid, out, edges, sedges,
+                     None if fixed_heading is None else float(fixed_heading))

@@ -24,7 +24,7 @@ from formopt.exceptions import InfeasibleError
 from formopt.rotation.lifted_nf import LiftedNF
 from formopt.rotation.motion import FormationMotion
 
-__all__ = ["RotatingPlanner", "Plan", "Pose", "braking_profile"]
+__all__ = ["RotatingPlanner", "Plan", "Pose", "braking_profile", "saturation_time"]
 
 
 @dataclass(frozen=True)
@@ -39,27 +39,52 @@ class Pose:
     sdot: float
 
 
-def braking_profile(x0: np.ndarray, v0: np.ndarray, a: np.ndarray, T: float, a_max: float,
-                    t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position, velocity and acceleration at times ``t`` of: ``a`` for ``T``, then braking
-    at ``a_max`` along the velocity until rest (works per component-group: 1-D or 2-D).
+def saturation_time(v0: np.ndarray, a: np.ndarray, hold: np.ndarray, v_lim: float
+                    ) -> np.ndarray:
+    """When ``‖v0 + a t‖`` reaches ``v_lim`` within ``[0, hold]`` (``hold`` if never).
 
-    ``x0, v0, a``: shape (d,). Returns arrays (len(t), d).
+    Vectorised over the leading axis (``v0, a``: (m, d); ``hold``: (m,)). The speed
+    along a line is convex in ``t``, so with ``‖v0‖ <= v_lim`` there is at most one
+    crossing, the larger root of ``‖a‖²t² + 2(v0·a)t + ‖v0‖² - v_lim² = 0``.
+    """
+    v0, a = np.atleast_2d(v0), np.atleast_2d(a)
+    aa = (a * a).sum(axis=1)
+    va = (v0 * a).sum(axis=1)
+    vv = (v0 * v0).sum(axis=1)
+    end = v0 + a * hold[:, None]
+    over = (end * end).sum(axis=1) > v_lim * v_lim
+    disc = np.maximum(va * va - aa * (vv - v_lim * v_lim), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = (-va + np.sqrt(disc)) / aa
+    return np.where(over & (aa > 0), np.clip(root, 0.0, hold), hold)
+
+
+def braking_profile(x0, v0, a, T: float, a_max: float, t: np.ndarray,
+                    v_lim: float = math.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration at times ``t`` of: ``a`` for ``T`` (coasting
+    once the speed reaches ``v_lim``), then braking at ``a_max`` against the velocity
+    until rest. ``x0, v0, a``: shape (d,); returns arrays (len(t), d).
     """
     x0, v0, a = (np.atleast_1d(np.asarray(z, dtype=float)) for z in (x0, v0, a))
     t = np.asarray(t, dtype=float)[:, None]
-    v1 = v0 + a * T
-    x1 = x0 + v0 * T + 0.5 * a * T * T
+    ts = float(saturation_time(v0, a, np.array([T]), v_lim)[0]) if math.isfinite(v_lim) else T
+    vs = v0 + a * ts
+    xs = x0 + v0 * ts + 0.5 * a * ts * ts
+    v1 = vs
+    x1 = xs + vs * (T - ts)
     sp = float(np.linalg.norm(v1))
     tb = sp / a_max if a_max > 0 else 0.0
     dirn = v1 / sp if sp > 0 else np.zeros_like(v1)
     db = -a_max * dirn
     tau = np.clip(t - T, 0.0, tb)
+    t1 = np.minimum(t, ts)
+    t2 = np.clip(t - ts, 0.0, T - ts)
+    x_hold = x0 + v0 * t1 + 0.5 * a * t1 * t1 + vs * t2
+    v_hold = np.where(t <= ts, v0 + a * t1, vs)
     first = t <= T
-    tt = np.minimum(t, T)
-    x = np.where(first, x0 + v0 * tt + 0.5 * a * tt * tt, x1 + v1 * tau + 0.5 * db * tau * tau)
-    v = np.where(first, v0 + a * tt, v1 + db * tau)
-    acc = np.where(first, a, np.where(t - T < tb, db, 0.0))
+    x = np.where(first, x_hold, x1 + v1 * tau + 0.5 * db * tau * tau)
+    v = np.where(first, v_hold, v1 + db * tau)
+    acc = np.where(t < ts, a, np.where(first, 0.0, np.where(t - T < tb, db, 0.0)))
     return x, v, acc
 
 
@@ -69,7 +94,8 @@ class Plan:
 
     Attributes
     ----------
-    a, alpha, sdd : the held commands
+    a, alpha, sdd : the held commands (each coasts once its rate limit is reached)
+    rates : (speed_max, heading_rate_max, scale_rate_max)
     t0 : float
         Start time of the plan (s).
     rest : (xy, theta, s) at rest; value : V at rest.
@@ -82,6 +108,7 @@ class Plan:
     T: float
     limits: tuple[float, float, float]
     value: float
+    rates: tuple[float, float, float] = (math.inf, math.inf, math.inf)
     duration: float = 0.0
     samples: dict = field(default_factory=dict, repr=False)
 
@@ -89,9 +116,12 @@ class Plan:
         """State and commands ``tau`` seconds into the plan (arrays)."""
         a_max, al_max, sd_max = self.limits
         st = self.start
-        x, v, acc = braking_profile(st.p, st.v, self.a, self.T, a_max, tau)
-        th, om, al = braking_profile([st.theta], [st.omega], [self.alpha], self.T, al_max, tau)
-        sc, sd, sdd = braking_profile([st.s], [st.sdot], [self.sdd], self.T, sd_max, tau)
+        v_max, w_max, s_max = self.rates
+        x, v, acc = braking_profile(st.p, st.v, self.a, self.T, a_max, tau, v_max)
+        th, om, al = braking_profile([st.theta], [st.omega], [self.alpha], self.T, al_max,
+                                     tau, w_max)
+        sc, sd, sdd = braking_profile([st.s], [st.sdot], [self.sdd], self.T, sd_max, tau,
+                                      s_max)
         return {"p": x, "v": v, "a": acc, "theta": th[:, 0], "omega": om[:, 0],
                 "alpha": al[:, 0], "s": sc[:, 0], "sdot": sd[:, 0], "sdd": sdd[:, 0]}
 
@@ -132,6 +162,7 @@ class RotatingPlanner:
         sd = motion.scale_accel_max
         self.sdds = np.array([0.0, sd, -sd]) if motion.scaling else np.zeros(1)
         self.limits = (self.a_max, max(al, 1e-12), max(sd, 1e-12))
+        self.rates = (self.v_max, motion.heading_rate_max, motion.scale_rate_max)
         # held for 1, 2, 4 or 8 periods, then braking: rest poses far enough to reach a
         # lower cell or heading bin of the piecewise-constant NF
         self.commands = [(a, float(x), float(y), m * self.T) for m in holds
@@ -151,6 +182,9 @@ class RotatingPlanner:
     def _bins(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heading bins of ``theta ∓ ε`` (both neighbours at a bin edge)."""
         K = self.nf.lifted.heading_bins
+        if self.nf.lifted.fixed_heading is not None:  # the heading never changes
+            zero = np.zeros(np.shape(theta), dtype=np.int64)
+            return zero, zero
         d = 2 * math.pi / K
         eps = 1e-9 * (1 + np.abs(theta))
         return tuple(np.floor((theta + e + d / 2) / d).astype(np.int64) % K
@@ -168,17 +202,22 @@ class RotatingPlanner:
     def rest_values(self, pose: Pose) -> np.ndarray:
         """``V`` at rest of every sampled command from ``pose`` (vectorised)."""
         a_max, al_max, sd_max = self.limits
-        H = self._HOLD[:, None]
-        v1 = pose.v + self._A * H
-        x1 = pose.p + pose.v * H + 0.5 * self._A * H * H
-        rest = x1 + v1 * np.hypot(v1[:, 0], v1[:, 1])[:, None] / (2 * a_max)
+        v_max, w_max, s_max = self.rates
         hold = self._HOLD
-        w1 = pose.omega + self._AL * hold
-        th = pose.theta + pose.omega * hold + 0.5 * self._AL * hold**2 + w1 * np.abs(w1) / (
-            2 * al_max)
-        sd1 = pose.sdot + self._SD * hold
-        sc = pose.s + pose.sdot * hold + 0.5 * self._SD * hold**2 + sd1 * np.abs(sd1) / (
-            2 * sd_max)
+
+        def held(x0, v0, acc, lim):
+            x0, v0 = np.atleast_1d(x0), np.atleast_1d(v0)
+            acc = acc.reshape(len(hold), -1)
+            ts = saturation_time(np.broadcast_to(v0, acc.shape), acc, hold, lim)[:, None]
+            vs = v0 + acc * ts
+            return x0 + v0 * ts + 0.5 * acc * ts * ts + vs * (hold[:, None] - ts), vs
+
+        x1, v1 = held(pose.p, pose.v, self._A, v_max)
+        rest = x1 + v1 * np.hypot(v1[:, 0], v1[:, 1])[:, None] / (2 * a_max)
+        t1, w1 = held(pose.theta, pose.omega, self._AL, w_max)
+        th = (t1 + w1 * np.abs(w1) / (2 * al_max))[:, 0]
+        s1, sd1 = held(pose.s, pose.sdot, self._SD, s_max)
+        sc = (s1 + sd1 * np.abs(sd1) / (2 * sd_max))[:, 0]
         g = self.nf.lifted.grid
         x0, y0 = g.origin_xy
         c = np.floor((rest[:, 0] - x0) / self.h).astype(np.int64)
@@ -280,7 +319,7 @@ class RotatingPlanner:
         cands = []
         for i in order.tolist():
             plan = Plan(pose, self._A[i], float(self._AL[i]), float(self._SD[i]),
-                        float(self._HOLD[i]), self.limits, float(vals[i]))
+                        float(self._HOLD[i]), self.limits, float(vals[i]), self.rates)
             cands.append((float(vals[i]), 0, 0, plan))
         for val, _, _, plan in cands:
             if previous is not None and val >= current_value:
