@@ -56,6 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
+    p.add_argument("--heading", type=float, default=None, metavar="DEG",
+                   help="rotating scenario: the lifted FLO's bin holding this heading")
+    p.add_argument("--all-headings", action="store_true",
+                   help="rotating scenario: write every heading/scale bin to --out FLO.npz")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 

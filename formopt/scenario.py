@@ -54,6 +54,7 @@ CERTIFY_METHODS = ("paper", "lemma", "ellipsoid", "exact")
 _TOP_KEYS = (
     "map", "map_resolution_m", "start", "goal", "formation", "duration_s", "dt_s",
     "goal_tolerance_m", "planner", "disturbance", "sensor", "robot", "certify",
+    "formation_motion",
 )
 _REQUIRED = ("map", "start", "goal", "formation", "duration_s", "dt_s")
 _PLANNER_KEYS = ("kind", "control_period_s", "speed_max", "kp")
@@ -214,6 +215,7 @@ class Scenario:
     goal_tolerance_m: float = 0.1
     source: Path | None = None
     map_path: Path | None = None
+    formation_motion: Any = None  # formopt.rotation.FormationMotion (issue 12) or None
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, OccupancyGrid):
@@ -358,6 +360,11 @@ def scenario_from_mapping(
             raise ScenarioError("[robot]: missing key 'offset_m'")
         robot = UnicycleParams(**rtab)
     ctab = _check_keys(data.get("certify", {}), _CERTIFY_KEYS, "[certify]")
+    motion = None
+    if "formation_motion" in data:
+        from formopt.rotation.motion import motion_from_mapping
+
+        motion = motion_from_mapping(data["formation_motion"])
     if extra:
         _validate_planner(planner, formation)
 
@@ -376,6 +383,7 @@ def scenario_from_mapping(
         goal_tolerance_m=data.get("goal_tolerance_m", 0.1),
         source=source,
         map_path=map_path,
+        formation_motion=motion,
     )
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from formopt.commands._io import output_path, print_json
 from formopt.commands._maps import load_inputs
+from formopt.exceptions import ScenarioError
 
 __all__ = ["run"]
 
@@ -24,6 +25,14 @@ def run(args: argparse.Namespace) -> int:
     """
     from formopt.pipeline import leader_maps
 
+    if getattr(args, "heading", None) is not None or getattr(args, "all_headings", False):
+        from formopt.rotation.scenario_run import flo_cli
+
+        inputs = load_inputs(args, "flo")
+        if inputs.scenario is None:
+            raise ScenarioError("flo: --heading/--all-headings need a SCENARIO.toml with "
+                                "[formation_motion]")
+        return flo_cli(args, inputs.scenario)
     out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
     inputs = load_inputs(args, "flo")
     grid = inputs.grid

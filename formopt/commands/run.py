@@ -121,6 +121,10 @@ def run(args: argparse.Namespace) -> int:
     from formopt.simulate import simulate
 
     scenario = load_scenario(args.scenario)
+    from formopt.rotation.scenario_run import is_moving, run_cli
+
+    if is_moving(scenario):  # issue 12: a turning/scaling formation
+        return run_cli(args, scenario)
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).
     setup = check_feasible(scenario)

@@ -12,7 +12,8 @@ its certified radius, and each body against the occupied cells and the map edge.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -40,6 +41,8 @@ class RotatingRun:
     values : (periods,)
         ``V`` at rest of each applied plan.
     reached : bool
+    solve_s : (periods,)
+        Wall time of each planner step, s.
     """
 
     t: np.ndarray
@@ -50,6 +53,7 @@ class RotatingRun:
     clearance: np.ndarray
     values: np.ndarray
     reached: bool
+    solve_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _clearance(grid: OccupancyGrid, pts: np.ndarray, body: np.ndarray) -> np.ndarray:
@@ -99,6 +103,7 @@ def run_rotating(formation: Formation, planner: RotatingPlanner, start: Pose, go
     if not math.isclose(per_period * dt_s, planner.T, rel_tol=1e-9):
         raise InfeasibleError("rotating run: the control period must be a multiple of dt_s")
     T_log, H_log, S_log, P_log, dev_log, clr_log, vals = [], [], [], [], [], [], []
+    solve: list[float] = []
     pose, prev, k, t = start, None, 0, 0.0
     reached = False
 
@@ -115,7 +120,9 @@ def run_rotating(formation: Formation, planner: RotatingPlanner, start: Pose, go
         return u
 
     while t < duration_s - 1e-9:
+        t_solve = time.perf_counter()
         plan, off = planner.step(pose, prev)
+        solve.append(time.perf_counter() - t_solve)
         prev = (plan, off)
         vals.append(plan.value)
         taus = off + dt_s * np.arange(per_period + 1)
@@ -155,4 +162,5 @@ def run_rotating(formation: Formation, planner: RotatingPlanner, start: Pose, go
             reached = True
             break
     return RotatingRun(np.array(T_log), np.array(H_log), np.array(S_log), np.array(P_log),
-                       np.array(dev_log), np.array(clr_log), np.array(vals), reached)
+                       np.array(dev_log), np.array(clr_log), np.array(vals), reached,
+                       np.array(solve))
