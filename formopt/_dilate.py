@@ -163,18 +163,17 @@ def _blocked_bits_many(
     extent, so many small kernel sets (the heading bins of a lifted FLO) share them.
     Returns a ``(sets, rows, cols)`` bool array.
     """
-    rows, cols = occupied.shape
-    sets = [tuple(ks) for ks in kernel_sets]
-    dr_min, dr_max, lo_min, hi_max = _extent([k for ks in sets for k in ks])
-    words = -(-rows // 8)
-    while (words * cols) % 8:  # whole 64-bit lanes for packing and shifting
-        words += 1
+    src = occupied if unknown is None else np.logical_or(occupied, unknown)
+    return _blocked_bits_sources([src], [(tuple(ks),) for ks in kernel_sets])
+
+
+def _tables(source: np.ndarray, words: int, kernels: Sequence[CellSpans]):
+    """Packed, row-shifted sparse tables of one source for ``kernels``: (tables, base_row)."""
+    rows, cols = source.shape
+    dr_min, dr_max, _, _ = _extent(kernels)
     buf = np.empty((8 * words, cols), dtype=np.uint8)
     buf[rows:] = 0
-    if unknown is None:
-        buf[:rows] = occupied
-    else:
-        np.logical_or(occupied, unknown, out=buf[:rows].view(bool))
+    buf[:rows] = source
     x = _pack_rows_strided(buf, words)
     # Byte row w + dr of the source, for w in [0, words) and every kernel dr: row
     # k·words + w + dr is bit k + q of byte row (w + dr) mod words, q = (w + dr) // words.
@@ -188,8 +187,7 @@ def _blocked_bits_many(
         elif -8 < qv < 8:
             _shift_bytes(x, qv, y3[i])
     y = y3.reshape(-1, cols)
-    base_row = g0 * words
-    widths = [int((k.hi - k.lo).max()) + 1 for ks in sets for k in ks]
+    widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
     tables = [y]
     while 2 ** len(tables) <= max(widths):
         step, prev = 2 ** (len(tables) - 1), tables[-1]
@@ -197,17 +195,36 @@ def _blocked_bits_many(
         np.bitwise_or(prev[:, :-step], prev[:, step:], out=t[:, :-step])
         t[:, -step:] = prev[:, -step:]
         tables.append(t)
+    return tables, g0 * words
+
+
+def _blocked_bits_sources(
+    sources: Sequence[np.ndarray], kernel_sets: Sequence[Sequence[Sequence[CellSpans]]],
+) -> np.ndarray:
+    """Several sources, several kernel sets: set ``q`` blocks a leader cell if source
+    ``j`` dilated by ``kernel_sets[q][j]`` does (OR over ``j``). Each source is packed
+    once; each set has one accumulator. Returns a ``(sets, rows, cols)`` bool array.
+    """
+    rows, cols = sources[0].shape
+    words = -(-rows // 8)
+    while (words * cols) % 8:  # whole 64-bit lanes for packing and shifting
+        words += 1
+    built = []
+    for j, src in enumerate(sources):
+        ks = [k for per in kernel_sets for k in per[j]]
+        built.append(_tables(src, words, ks) if ks else None)
     row = np.arange(8 * words).reshape(8, words)  # row[k, w] = leader row of bit k, byte w
-    res = np.empty((len(sets), 8 * words, cols), dtype=np.uint8)
-    for q, ks in enumerate(sets):
-        _accumulate(tables, base_row, words, rows, cols, row, ks, res[q])
+    res = np.empty((len(kernel_sets), 8 * words, cols), dtype=np.uint8)
+    for q, per in enumerate(kernel_sets):
+        parts = [(built[j], tuple(ks)) for j, ks in enumerate(per) if ks]
+        _accumulate(parts, words, rows, cols, row, res[q])
     return res[:, :rows].view(bool)
 
 
-def _accumulate(tables: list[np.ndarray], base_row: int, words: int, rows: int, cols: int,
-                row: np.ndarray, kernels: tuple[CellSpans, ...], out: np.ndarray) -> None:
-    """OR every lookup of ``kernels`` from the shared sparse table; unpack into ``out``."""
-    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
+def _accumulate(parts, words: int, rows: int, cols: int, row: np.ndarray,
+                out: np.ndarray) -> None:
+    """OR every lookup of each ``((tables, base_row), kernels)`` part; unpack into ``out``."""
+    dr_min, dr_max, lo_min, hi_max = _extent([k for _, ks in parts for k in ks])
     va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
     vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
     if va1 <= va0 or vb1 <= vb0:
@@ -221,38 +238,38 @@ def _accumulate(tables: list[np.ndarray], base_row: int, words: int, rows: int, 
     acc |= (bad * (1 << np.arange(8))[:, None]).sum(axis=0).astype(np.uint8)[:, None]
     win = acc[:, vb0:vb1]
     n = vb1 - vb0
-    if words * n <= _GATHER_PLANE_BYTES:
-        for level, dd, cc in _planes_by_level(tuple(kernels)):
-            t = tables[level]
+    tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
+    for (tables, base_row), kernels in parts:
+        if words * n <= _GATHER_PLANE_BYTES:
+            for level, dd, cc in _planes_by_level(tuple(kernels)):
+                t = tables[level]
+                s0, s1 = t.strides
+                # view[r, c] is the plane t[r : r + words, c : c + n] (a sliding window).
+                view = np.ndarray(
+                    (t.shape[0] - words + 1, t.shape[1] - n + 1, words, n),
+                    dtype=t.dtype,
+                    buffer=t,
+                    strides=(s0, s1, s0, s1),
+                )
+                win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
+            continue
+        for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
+            t = tables[j]
+            r0, c0 = d - base_row, vb0 + c
+            if length == 1:
+                win |= t[r0 : r0 + words, c0 : c0 + n]
+                continue
+            # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
             s0, s1 = t.strides
-            # view[r, c] is the plane t[r : r + words, c : c + n] (a sliding window).
-            view = np.ndarray(
-                (t.shape[0] - words + 1, t.shape[1] - n + 1, words, n),
+            run = np.ndarray(
+                (length, words, n),
                 dtype=t.dtype,
                 buffer=t,
-                strides=(s0, s1, s0, s1),
+                offset=r0 * s0 + c0 * s1,
+                strides=(s0 + step * s1, s0, s1),
             )
-            win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
-        _unpack_rows_strided(acc, out)
-        return
-    tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
-    for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
-        t = tables[j]
-        r0, c0 = d - base_row, vb0 + c
-        if length == 1:
-            win |= t[r0 : r0 + words, c0 : c0 + n]
-            continue
-        # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
-        s0, s1 = t.strides
-        run = np.ndarray(
-            (length, words, n),
-            dtype=t.dtype,
-            buffer=t,
-            offset=r0 * s0 + c0 * s1,
-            strides=(s0 + step * s1, s0, s1),
-        )
-        np.bitwise_or.reduce(run, axis=0, out=tmp)
-        win |= tmp
+            np.bitwise_or.reduce(run, axis=0, out=tmp)
+            win |= tmp
     _unpack_rows_strided(acc, out)
 
 

@@ -14,14 +14,14 @@ Two stages, both sound (``docs/theory/rotation.md``, "Lifted FLO"):
    ``ρ`` centred somewhere in the closed cell ``Q`` touches an obstacle or leaves the
    map. Computed once per distinct radius, for all bins.
 2. For leader cell ``L``, point ``p ∈ L`` and centre ``c ∈ C_i``, the point ``p + c``
-   lies in one of the cells ``Q = L + (dr, dc)`` whose interior meets the square
-   ``L + c``, i.e. ``|dc·h - c_x| < h`` and ``|dr·h - c_y| < h``. The set ``K_i`` of those
-   shifts over ``c ∈ C_i`` (sampled densely, with the sampling gap added, then one
-   column interval per row — a superset) is a thin arc kernel; the bin's map is
-   ``OR_i (O_ρi dilated by K_i)``, again with :func:`_blocked_bits`.
+   lies in a cell ``Q = L + (dr, dc)`` whose difference box ``[dc·h ± h] × [dr·h ± h]``
+   contains ``c``. The set ``K_i`` of those shifts over ``c ∈ C_i`` (sampled densely,
+   with the sampling gap added, then one column interval per row — a superset) is a
+   thin arc kernel; the bin's map is ``OR_i (O_ρi dilated by K_i)``, every bin and base
+   in one call of :func:`formopt._dilate._blocked_bits_sources`.
 
 The over-approximation is at most one cell diagonal (``h√2``) plus the sampling gap
-(``h/4``) beyond the exact swept region.
+(``h/8``) and the row hull's sagitta beyond the exact swept region.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formopt._dilate import _blocked_bits, _blocked_bits_many
+from formopt._dilate import _blocked_bits, _blocked_bits_sources
 from formopt.exceptions import FormoptError, MapError
 from formopt.flo import CellSpans, Disc, boundary_tolerance
 from formopt.grid import OccupancyGrid
@@ -219,33 +219,29 @@ def lifted_obstacles(grid: OccupancyGrid, offsets: Sequence[tuple[float, float]]
         raise FormoptError(f"lifted flo: bad scale range {scale} / levels {scale_levels}")
     h = grid.resolution_m
     unknown = grid.unknown if unknown_as_occupied else None
-    # stage 1: ONE exact single-disc FLO at the smallest radius; robot i's extra
-    # ρ_i - ρ_0 joins its swept centre set (disc(ρ_i) = disc(ρ_i - ρ_0) ⊕ disc(ρ_0))
-    r0 = float(rho.min())
-    base = _blocked_bits(grid.occupied, unknown, (Disc((0.0, 0.0), r0).cell_spans(h),))
+    # stage 1: one exact single-disc FLO per distinct radius
+    radii_set = sorted(set(rho.tolist()))
+    bases = [_blocked_bits(grid.occupied, unknown, (Disc((0.0, 0.0), r).cell_spans(h),))
+             for r in radii_set]
     if fixed_heading is not None:
         heading_bins = 1
         edges = np.array([[float(fixed_heading)] * 2])
     else:
         edges = heading_bin_edges(heading_bins)
     sedges = np.linspace(s_min, s_max, scale_levels + 1)
-    norms = np.hypot(D[:, 0], D[:, 1])
-    # a still robot at the base radius needs O itself: the (0, 0) kernel
-    movers = [i for i in range(rho.size) if norms[i] > 0 or rho[i] > r0]
-    if len(movers) < rho.size:
-        movers.append(int(np.nonzero((norms == 0) & (rho == r0))[0][0]))
     levels = []
     for lv in range(scale_levels):
         srange = (float(sedges[lv]), float(sedges[lv + 1]))
-        if fixed_heading is None:
-            per = [_cached_kernels((float(D[i, 0]), float(D[i, 1])), float(rho[i]) - r0,
-                                   heading_bins, srange, h) for i in movers]
-        else:
-            per = [sweep_kernels(tuple(D[i]), float(rho[i]) - r0, edges, srange, h)
-                   for i in movers]
-        sets = [tuple(p[k] for p in per) for k in range(heading_bins)]
-        # stage 2: one packing of O and one sparse table shared by every bin
-        levels.append(_blocked_bits_many(base, None, sets))
+        per = []
+        for i in range(rho.size):  # thin kernels: the extra radius is in the base map
+            off = (float(D[i, 0]), float(D[i, 1]))
+            per.append(_cached_kernels(off, 0.0, heading_bins, srange, h)
+                       if fixed_heading is None else
+                       tuple(sweep_kernels(off, 0.0, edges, srange, h)))
+        sets = [tuple(tuple(per[i][k] for i in range(rho.size) if rho[i] == r)
+                      for r in radii_set) for k in range(heading_bins)]
+        # stage 2: each base packed once, one accumulator per bin
+        levels.append(_blocked_bits_sources(bases, sets))
     out = levels[0][None] if scale_levels == 1 else np.stack(levels)
     out.setflags(write=False)
     return LiftedFLO(grid, out, edges, sedges,
