@@ -1,6 +1,9 @@
 """Speed of the lifted FLO (formopt.rotation.lifted) against 36 fixed-heading FLOs.
 
-Usage: ``python benchmarks/rotation.py [--repeat N] [--wall]``
+Usage: ``python benchmarks/rotation.py [--repeat N] [--wall] [--planner]``
+
+``--planner`` also runs ``examples/corridor_turn.toml`` and ``examples/shrink_gap.toml``
+in closed loop and prints the rotating discrete planner's step times (wall).
 
 Map: 500 x 500 random map at 0.05 m (benchmarks/flo.py's generator, 1/4 of the
 boxes); formation: benchmarks/flo.py's 4 discs (offsets up to 3 m, radii 0.2-0.5 m);
@@ -61,6 +64,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=9)
     ap.add_argument("--wall", action="store_true", help="wall-clock instead of CPU time")
+    ap.add_argument("--planner", action="store_true", help="also time the planner steps")
     args = ap.parse_args()
     clock = time.perf_counter if args.wall else time.process_time
     grid = random_map(np.random.default_rng(0))
@@ -90,6 +94,19 @@ def main() -> None:
     print(f"  ratio warm     {med['lifted warm'] / med['36 fixed warm']:.2f}x   (target <= 0.5x)")
     print(f"  lifted blocked {got.mean():.1%} of (heading, cell); one fixed FLO "
           f"{np.mean(fixed_flos(grid)):.1%}")
+    if args.planner:
+        from formopt.rotation.scenario_run import rotating_setup, run_scenario
+        from formopt.scenario import load_scenario
+
+        examples = Path(__file__).resolve().parent.parent / "examples"
+        for name in ("corridor_turn.toml", "shrink_gap.toml"):
+            setup = rotating_setup(load_scenario(examples / name))
+            run, summary = run_scenario(setup)
+            ms = summary["solve_ms"]
+            print(f"  {name}: {len(run.solve_s)} planner steps, median {ms['median']:.2f} ms, "
+                  f"p95 {ms['p95']:.2f} ms, max {ms['max']:.2f} ms (target median <= 5 ms); "
+                  f"reached {summary['reached_goal']}, collisions {summary['collisions']}, "
+                  f"UR violations {summary['ur_violations']}")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 The leader follows its checked plan exactly (its own disturbance must be 0: the
 followers' certificate covers their deviation from the rotated, scaled perfect
 position relative to the leader). Followers obey the law of :mod:`formopt.dynamics`
-with the time-varying offsets ``d_i = s R(θ) d_i⁰``, integrated by RK4 with the
+with the time-varying offsets ``d_i = s R(θ) d_i⁰``, integrated by RK4 (the leader's state,
+command and the offsets taken from the plan at every stage time) with the
 disturbance held per step and the offsets evaluated exactly inside each step.
 Every step is checked with independent geometry: each follower's deviation against
 its certified radius, and each body against the occupied cells and the map edge.
@@ -111,9 +112,14 @@ def run_rotating(formation: Formation, planner: RotatingPlanner, start: Pose, go
         c, si = math.cos(th), math.sin(th)
         return base @ (sc * np.array([[c, -si], [si, c]])).T
 
-    def acc(P, V, lead_a, th, sc, w):
+    def acc(P, V, st, idx, w):
+        # the leader's state and command at the stage time come from the plan itself
+        P, V = P.copy(), V.copy()
+        P[lead], V[lead] = st["p"][idx], st["v"][idx]
+        lead_a = st["a"][idx]
         u = w.copy()
-        u[fol] += -kp * (P[fol] - P[p] - offs(th, sc, d0)) - kd * (V[fol] - V[p])
+        u[fol] += (-kp * (P[fol] - P[p] - offs(st["theta"][idx], st["s"][idx], d0))
+                   - kd * (V[fol] - V[p]))
         if bc:
             u[fol] += lead_a
         u[lead] = lead_a
@@ -131,16 +137,14 @@ def run_rotating(formation: Formation, planner: RotatingPlanner, start: Pose, go
         for j in range(per_period):
             w = np.zeros((n, 2)) if disturbance is None else np.array(disturbance(k, n), float)
             w[lead] = 0.0
-            a_l = q["a"][j]  # constant on the step: braking switches land on rest
-            th0, th1, thm = q["theta"][j], q["theta"][j + 1], qm["theta"][j]
-            s0, s1, sm = q["s"][j], q["s"][j + 1], qm["s"][j]
-            k1v = acc(P, V, a_l, th0, s0, w)
+            th1, s1 = q["theta"][j + 1], q["s"][j + 1]
+            k1v = acc(P, V, q, j, w)
             k1p = V
-            k2v = acc(P + dt_s / 2 * k1p, V + dt_s / 2 * k1v, a_l, thm, sm, w)
+            k2v = acc(P + dt_s / 2 * k1p, V + dt_s / 2 * k1v, qm, j, w)
             k2p = V + dt_s / 2 * k1v
-            k3v = acc(P + dt_s / 2 * k2p, V + dt_s / 2 * k2v, a_l, thm, sm, w)
+            k3v = acc(P + dt_s / 2 * k2p, V + dt_s / 2 * k2v, qm, j, w)
             k3p = V + dt_s / 2 * k2v
-            k4v = acc(P + dt_s * k3p, V + dt_s * k3v, a_l, th1, s1, w)
+            k4v = acc(P + dt_s * k3p, V + dt_s * k3v, q, j + 1, w)
             k4p = V + dt_s * k3v
             P = P + dt_s / 6 * (k1p + 2 * k2p + 2 * k3p + k4p)
             V = V + dt_s / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
