@@ -10,7 +10,6 @@ Loaders (``docs/guide/maps.md``): ROS map_server YAML + PGM/PNG, plain images, M
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from formopt import limits
+from formopt._readers import (
+    finite,
+    positive_resolution,
+    read_yaml,
+    require_regular,
+    show_value,
+    show_word,
+)
 from formopt.exceptions import MapError
 
 __all__ = [
@@ -61,17 +69,23 @@ class OccupancyGrid:
         occ = np.array(self.occupied, dtype=bool, copy=True)
         if occ.ndim != 2 or occ.shape[0] < 1 or occ.shape[1] < 1:
             raise MapError(f"grid: expected a 2-D occupancy array, got shape {occ.shape}")
+        if occ.size > limits.MAX_CELLS:
+            raise MapError(f"grid: expected at most {limits.MAX_CELLS} cells (docs/limits.md), "
+                           f"got {occ.shape[0]} x {occ.shape[1]} = {occ.size}")
         h = self.resolution_m
-        if isinstance(h, bool) or not isinstance(h, int | float | np.floating) or not h > 0:
-            raise MapError(f"grid: resolution must be a positive number, got {h!r}")
-        if not np.isfinite(h):
-            raise MapError(f"grid: resolution must be finite, got {h!r}")
+        if isinstance(h, bool) or not isinstance(h, int | float | np.floating | np.integer):
+            raise MapError(f"grid: resolution must be a positive number, got {show_value(h)}")
+        h = positive_resolution(h, "grid")
         try:
-            ox, oy = (float(v) for v in self.origin_xy)
+            ox, oy = (finite(v) for v in self.origin_xy)
         except (TypeError, ValueError):
-            raise MapError(f"grid: origin must be (x, y), got {self.origin_xy!r}") from None
-        if not (np.isfinite(ox) and np.isfinite(oy)):
-            raise MapError(f"grid: origin must be finite, got {self.origin_xy!r}")
+            shown = (f"({', '.join(show_value(v) for v in self.origin_xy)})"
+                     if isinstance(self.origin_xy, tuple | list) and len(self.origin_xy) <= 3
+                     else show_value(self.origin_xy))
+            raise MapError(f"grid: origin must be (x, y) finite numbers, got {shown}") from None
+        if max(abs(ox), abs(oy)) > limits.MAX_COORDINATE_M:
+            raise MapError(f"grid: expected origin coordinates within +-{limits.MAX_COORDINATE_M:g}"
+                           f" m (docs/limits.md), got ({ox:g}, {oy:g})")
         if self.unknown is None:
             unk = np.zeros_like(occ)
         else:
@@ -208,14 +222,6 @@ def load_map(path: str | Path, resolution_m: float | None = None) -> OccupancyGr
     )
 
 
-def _positive_resolution(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MapError(f"{where}: expected a positive number for the resolution, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise MapError(f"{where}: expected a positive finite resolution, got {value!r}")
-    return float(value)
-
-
 def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """Pixel brightness in [0, 1] and opacity mask, image row 0 at the top.
 
@@ -224,8 +230,19 @@ def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """
     from PIL import Image, UnidentifiedImageError
 
+    where = f"map image {path}"
+    require_regular(path, limits.MAX_MAP_BYTES, "image file", where)
     try:
-        with Image.open(path) as img:
+        with warnings.catch_warnings():
+            # Pillow's own bomb check is replaced by formopt's cell limit, checked on
+            # the header before any pixel is decoded.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img_cm = Image.open(path)
+        with img_cm as img:
+            w, h = img.size
+            if w * h > limits.MAX_CELLS:
+                raise MapError(f"{where}: expected at most {limits.MAX_CELLS} pixels "
+                               f"(docs/limits.md), got {w} x {h} = {w * h}")
             img.load()
             im = img
             if im.mode == "P":
@@ -240,9 +257,16 @@ def _read_shade(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray]:
             bands = im.getbands()
             pil_mode = im.mode
     except FileNotFoundError:
-        raise MapError(f"map image {path}: expected an existing file, got none") from None
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
-        raise MapError(f"map image {path}: expected a readable image, got {exc}") from None
+        raise MapError(f"{where}: expected an existing file, got none") from None
+    except Image.DecompressionBombError:
+        raise MapError(f"{where}: expected at most {limits.MAX_CELLS} pixels "
+                       f"(docs/limits.md), got more") from None
+    except UnidentifiedImageError:
+        raise MapError(f"{where}: expected an image Pillow can read, got another kind "
+                       f"of file") from None
+    except (OSError, ValueError, SyntaxError) as exc:
+        raise MapError(f"{where}: expected a readable image, got "
+                       f"{type(exc).__name__}: {str(exc)[:80]}") from None
     if pil_mode.startswith("I;16") or pil_mode == "I":
         full = 65535.0
     elif arr.dtype == np.uint8:
@@ -302,7 +326,7 @@ def _classify(
 def _thresholds(occupied_thresh: Any, free_thresh: Any, where: str) -> tuple[float, float]:
     for name, v in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
-            raise MapError(f"{where}: expected {name} a number in [0, 1], got {v!r}")
+            raise MapError(f"{where}: expected {name} a number in [0, 1], got {show_value(v)}")
     if free_thresh > occupied_thresh:
         raise MapError(
             f"{where}: expected free_thresh <= occupied_thresh, got {free_thresh} > "
@@ -332,38 +356,16 @@ def load_image(
     """
     p = Path(path)
     where = f"map image {p}"
-    h = _positive_resolution(resolution_m, where)
+    h = positive_resolution(resolution_m, where)
     occ_t, free_t = _thresholds(occupied_thresh, free_thresh, where)
     if mode not in _MODES:
-        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {mode!r}")
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {show_word(mode)}")
     shade, opaque = _read_shade(p, mode)
     occ, unk = _classify(
         shade, opaque, mode=mode, negate=bool(negate), occupied_thresh=occ_t, free_thresh=free_t
     )
     # Image row 0 is the top of the map; grid row 0 is the bottom.
     return OccupancyGrid(occ[::-1], h, origin_xy, unk[::-1])
-
-
-def _read_yaml(path: Path) -> dict[str, Any]:
-    import yaml
-
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MapError(f"map {path}: expected an existing file, got none") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"map {path}: expected a readable UTF-8 YAML file, got {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        msg = " ".join(str(exc).split())
-        raise MapError(f"map {path}: expected valid YAML, got a syntax error: {msg}") from None
-    if not isinstance(data, dict):
-        raise MapError(
-            f"map {path}: expected a YAML mapping with image, resolution, origin..., "
-            f"got {type(data).__name__}"
-        )
-    return data
 
 
 def load_ros_yaml(path: str | Path) -> OccupancyGrid:
@@ -378,28 +380,31 @@ def load_ros_yaml(path: str | Path) -> OccupancyGrid:
     """
     p = Path(path)
     where = f"map {p}"
-    data = _read_yaml(p)
+    data = read_yaml(p)
     for key in ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"):
         if key not in data:
-            raise MapError(f"{where}: expected the key {key!r}, got keys {sorted(data)}")
+            raise MapError(f"{where}: expected the key {key!r} (a ROS map_server YAML), "
+                           f"got a mapping without it")
     image = data["image"]
     if not isinstance(image, str) or not image:
-        raise MapError(f"{where}: expected image to be a file name, got {image!r}")
-    h = _positive_resolution(data["resolution"], where)
+        raise MapError(f"{where}: expected image to be a file name, got {show_value(image)}")
+    h = positive_resolution(data["resolution"], where)
     origin = data["origin"]
-    if (
-        not isinstance(origin, list | tuple)
-        or len(origin) != 3
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)
-        or not all(math.isfinite(v) for v in origin)
-    ):
-        raise MapError(f"{where}: expected origin [x, y, yaw] (3 finite numbers), got {origin!r}")
+    try:
+        if not isinstance(origin, list | tuple) or len(origin) != 3:
+            raise ValueError("not a 3-vector")
+        origin = [finite(v) for v in origin]
+    except ValueError:
+        shown = (f"[{', '.join(show_value(v) for v in origin)}]"
+                 if isinstance(origin, list) and len(origin) <= 3 else show_value(origin))
+        raise MapError(f"{where}: expected origin [x, y, yaw] (3 finite numbers), "
+                       f"got {shown}") from None
     negate = data["negate"]
     if negate not in (0, 1) or isinstance(negate, float):
-        raise MapError(f"{where}: expected negate 0 or 1, got {negate!r}")
+        raise MapError(f"{where}: expected negate 0 or 1, got {show_value(negate)}")
     mode = data.get("mode", "trinary")
     if not isinstance(mode, str) or mode.lower() not in _MODES:
-        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {mode!r}")
+        raise MapError(f"{where}: expected mode one of {', '.join(_MODES)}, got {show_word(mode)}")
     occ_t, free_t = _thresholds(data["occupied_thresh"], data["free_thresh"], where)
     if origin[2] != 0:
         warnings.warn(
@@ -428,33 +433,52 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
     """
     p = Path(path)
     where = f"map {p}"
+    # Errors name the line, never echo it: a mistyped path may point at a secret file.
     try:
-        lines = p.read_text(encoding="ascii").splitlines()
+        raw = limits.read_regular(p, limits.MAX_MAP_BYTES, "Moving AI map file")
     except FileNotFoundError:
         raise MapError(f"{where}: expected an existing file, got none") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"{where}: expected a readable ASCII Moving AI map, got {exc}") from None
+    except OSError as exc:
+        raise MapError(f"{where}: expected a readable Moving AI map, got {exc.strerror}") from None
+    except ValueError as exc:
+        raise MapError(f"{where}: {exc}") from None
+    try:
+        lines = raw.decode("ascii").splitlines()
+    except UnicodeDecodeError as exc:
+        raise MapError(f"{where}: expected an ASCII Moving AI map, got a non-ASCII byte at "
+                       f"offset {exc.start}") from None
     header: dict[str, str] = {}
     i = 0
     while i < len(lines) and lines[i].strip().lower() != "map":
         parts = lines[i].split()
-        if len(parts) != 2:
+        if len(parts) != 2 or parts[0].lower() not in ("type", "height", "width"):
             raise MapError(
-                f"{where}: expected a Moving AI header line 'type|height|width VALUE', "
-                f"got {lines[i][:40]!r} on line {i + 1}"
+                f"{where}: expected a Moving AI header line 'type|height|width VALUE' "
+                f"on line {i + 1}, got another line"
             )
         header[parts[0].lower()] = parts[1]
         i += 1
-    try:
-        rows, cols = int(header["height"]), int(header["width"])
-    except (KeyError, ValueError):
-        raise MapError(
-            f"{where}: expected a Moving AI header with height, width and 'map', got {header}"
-        ) from None
+    dims = {}
+    for key in ("height", "width"):
+        value = header.get(key, "")
+        if value.isdigit() and int(value) > limits.MAX_CELLS:
+            raise MapError(f"{where}: expected at most {limits.MAX_CELLS} cells "
+                           f"(docs/limits.md), got {key} {int(value)}")
+        if not value.isdigit() or int(value) < 1:
+            raise MapError(f"{where}: expected a Moving AI header with a positive integer "
+                           f"{key} and a 'map' line, got " + ("none" if key not in header
+                                                               else "another value"))
+        dims[key] = int(value)
+    rows, cols = dims["height"], dims["width"]
+    if rows * cols > limits.MAX_CELLS:
+        raise MapError(f"{where}: expected at most {limits.MAX_CELLS} cells (docs/limits.md), "
+                       f"got {rows} x {cols} = {rows * cols}")
+    if i == len(lines):
+        raise MapError(f"{where}: expected a 'map' line after the header, got none")
     body = [ln.rstrip("\r") for ln in lines[i + 1 :]]
     while body and not body[-1]:
         body.pop()
-    if rows < 1 or cols < 1 or len(body) != rows:
+    if len(body) != rows:
         raise MapError(f"{where}: expected {rows} map lines after 'map', got {len(body)}")
     bad = next((k for k, ln in enumerate(body) if len(ln) != cols), None)
     if bad is not None:
@@ -463,10 +487,12 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
         )
     chars = np.frombuffer("".join(body).encode("ascii"), dtype=np.uint8).reshape(rows, cols)
     known = np.frombuffer("".join(sorted(MOVINGAI_PASSABLE | MOVINGAI_BLOCKED)).encode(), np.uint8)
-    unknown_chars = set(np.unique(chars[~np.isin(chars, known)]).tobytes().decode("ascii"))
-    if unknown_chars:
+    bad_cells = np.argwhere(~np.isin(chars, known))
+    if bad_cells.size:
+        r, c = (int(v) + 1 for v in bad_cells[0])
         raise MapError(
-            f"{where}: expected only the characters .GS@OTW, got {''.join(sorted(unknown_chars))!r}"
+            f"{where}: expected only the characters .GS@OTW, got another character on map "
+            f"line {r}, column {c}"
         )
     blocked = np.isin(chars, np.frombuffer("".join(sorted(MOVINGAI_BLOCKED)).encode(), np.uint8))
     return OccupancyGrid(blocked[::-1], 1.0, (0.0, 0.0))
@@ -475,15 +501,30 @@ def load_movingai(path: str | Path) -> OccupancyGrid:
 def load_npz(path: str | Path) -> OccupancyGrid:
     """Load a grid saved by :func:`save_npz` (arrays ``occupied``, optional ``unknown``,
     ``resolution``, ``origin``); ``flo --out`` files load too."""
+    import zipfile
+
     p = Path(path)
     where = f"map {p}"
+    require_regular(p, limits.MAX_MAP_BYTES, ".npz file", where)
     try:
+        with zipfile.ZipFile(p) as zf:
+            # The sizes the archive declares, before anything is inflated (a zip bomb);
+            # numpy checks each member's true length against its header when reading.
+            inflated = sum(info.file_size for info in zf.infolist())
+        budget = limits.MAX_CELLS * 9 + (1 << 20)  # occupied + unknown + float arrays
+        if inflated > budget:
+            raise MapError(f"{where}: expected at most {budget} bytes of arrays "
+                           f"(docs/limits.md), got {inflated}")
         with np.load(p, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise MapError(f"{where}: expected an existing file, got none") from None
-    except (OSError, ValueError, EOFError) as exc:
-        raise MapError(f"{where}: expected a readable .npz archive, got {exc}") from None
+    except zipfile.BadZipFile:
+        raise MapError(f"{where}: expected a .npz archive (a zip of .npy arrays), got a "
+                       f"truncated or different file") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.LargeZipFile) as exc:
+        raise MapError(f"{where}: expected a readable .npz archive, got "
+                       f"{type(exc).__name__}: {str(exc)[:80]}") from None
     for key in ("occupied", "resolution", "origin"):
         if key not in arrays:
             raise MapError(f"{where}: expected the array {key!r}, got {sorted(arrays)}")
@@ -494,16 +535,21 @@ def load_npz(path: str | Path) -> OccupancyGrid:
         )
     res = arrays["resolution"]
     origin = arrays["origin"]
+    for key, arr in (("resolution", res), ("origin", origin)):
+        if arr.dtype.kind not in "iuf":
+            raise MapError(f"{where}: expected {key!r} real numbers, got dtype {arr.dtype}")
     if res.size != 1 or origin.shape != (2,):
         raise MapError(
             f"{where}: expected a scalar 'resolution' and a 2-vector 'origin', got shapes "
             f"{res.shape} and {origin.shape}"
         )
     unknown = arrays.get("unknown")
+    if unknown is not None and unknown.dtype.kind not in "biu":
+        raise MapError(f"{where}: expected 'unknown' a bool array, got {unknown.dtype}")
     return OccupancyGrid(
         occ.astype(bool),
-        _positive_resolution(float(res.reshape(())), where),
-        (float(origin[0]), float(origin[1])),
+        positive_resolution(res.reshape(()).item(), where),
+        (origin[0].item(), origin[1].item()),
         None if unknown is None else unknown.astype(bool),
     )
 

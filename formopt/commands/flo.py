@@ -10,7 +10,7 @@ import argparse
 
 import numpy as np
 
-from formopt.commands._io import output_path, print_json
+from formopt.commands._io import atomic_output, output_path, print_json
 from formopt.commands._maps import load_inputs
 from formopt.exceptions import ScenarioError
 
@@ -41,18 +41,21 @@ def run(args: argparse.Namespace) -> int:
     compute_s = maps.compute_s["flo"]
 
     if out is not None:
-        if out.suffix.lower() == ".npz":
-            np.savez_compressed(
-                out,
-                flo=flo.blocked,
-                occupied=grid.occupied,
-                resolution=np.float64(grid.resolution_m),
-                origin=np.asarray(grid.origin_xy, dtype=float),
-            )
-        else:
-            from formopt.plot import plot_flo, save
+        # Written under a temporary name and renamed: never half written, never replacing
+        # a file that appeared meanwhile (without --force).
+        with atomic_output(out, args.force) as tmp:
+            if out.suffix.lower() == ".npz":
+                np.savez_compressed(
+                    tmp,
+                    flo=flo.blocked,
+                    occupied=grid.occupied,
+                    resolution=np.float64(grid.resolution_m),
+                    origin=np.asarray(grid.origin_xy, dtype=float),
+                )
+            else:
+                from formopt.plot import plot_flo, save
 
-            save(plot_flo(grid, flo.blocked), out)
+                save(plot_flo(grid, flo.blocked), tmp)
 
     flo_cells = int(flo.blocked.sum())
     if args.json:
