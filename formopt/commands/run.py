@@ -117,9 +117,11 @@ def run(args: argparse.Namespace) -> int:
     """Load, check feasibility, simulate, report; write outputs with ``--out``."""
     from formopt.pipeline import check_feasible
     from formopt.scenario import load_scenario
+    from formopt.scenario_io import with_overrides, write_scenario
     from formopt.simulate import simulate
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_overrides(load_scenario(args.scenario), planner=args.planner,
+                              seed=getattr(args, "seed", None))
     from formopt.rotation.scenario_run import is_moving, run_cli
 
     if is_moving(scenario):  # issue 12: a turning/scaling formation
@@ -127,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).
     setup = check_feasible(scenario)
-    names = FILES + (("run.gif",) if args.animate else ())
+    names = FILES + ("scenario.toml",) + (("run.gif",) if args.animate else ())
     # Checked, created and locked before simulating; outputs are staged and moved in
     # at the end (commit), so a failed or killed run leaves the folder as it was.
     out = open_output_dir(args.out, names, args.force) if args.out is not None else None
@@ -136,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
     summary["scenario"] = str(args.scenario)
     if out:
         write_outputs(out.staging, result, summary, animate=args.animate)
+        # The resolved scenario: `formopt run DIR/scenario.toml` repeats this run.
+        write_scenario(out.staging / "scenario.toml", result.scenario)
     written = out.commit() if out else []
     if args.json:
         print_json(summary)
