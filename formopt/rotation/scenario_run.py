@@ -134,8 +134,12 @@ def run_scenario(setup: RotatingSetup) -> tuple[RotatingRun, dict]:
     ur = int(np.count_nonzero(np.any(run.deviation > radius[None] + 1e-9, axis=1)))
     names = sc.formation.names
     solve = run.solve_s * 1e3
+    from formopt import __version__
+
     summary = {
         "planner": "discrete (rotating)",
+        "formopt_version": __version__,
+        "seed": sc.disturbance.seed,
         "reached_goal": bool(run.reached),
         "time_to_goal_s": float(run.t[-1]) if run.reached else None,
         "collisions": int(np.count_nonzero(np.any(run.clearance <= 0, axis=1))),
