@@ -122,9 +122,10 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = with_overrides(load_scenario(args.scenario), planner=args.planner,
                               seed=getattr(args, "seed", None))
-    from formopt.rotation.scenario_run import is_moving, run_cli
+    motion = getattr(scenario, "formation_motion", None)
+    if motion is not None and motion.moving:  # issue 12: a turning/scaling formation
+        from formopt.rotation.scenario_run import run_cli
 
-    if is_moving(scenario):  # issue 12: a turning/scaling formation
         return run_cli(args, scenario)
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).

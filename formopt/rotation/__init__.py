@@ -13,9 +13,21 @@ The perfect formation gets a heading ``θ`` and a scale ``s``: every edge offset
 Theory: ``docs/theory/rotation.md``.
 """
 
-from formopt.rotation.certify import RotatingCertificate, certify_rotating, offset_rate_bounds
-from formopt.rotation.lifted import LiftedFLO, lifted_obstacles
-from formopt.rotation.motion import FormationMotion, motion_from_mapping
+import importlib
+from typing import Any
 
-__all__ = ["FormationMotion", "motion_from_mapping", "RotatingCertificate", "certify_rotating",
-           "offset_rate_bounds", "LiftedFLO", "lifted_obstacles"]
+# Lazy: a scenario with [formation_motion] imports formopt.rotation.motion, and every
+# `formopt run` checks for one; neither should pay for certify/scipy imports.
+_WHERE = {
+    "FormationMotion": "motion", "motion_from_mapping": "motion",
+    "RotatingCertificate": "certify", "certify_rotating": "certify",
+    "offset_rate_bounds": "certify", "LiftedFLO": "lifted", "lifted_obstacles": "lifted",
+}
+
+__all__ = list(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"formopt.rotation.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'formopt.rotation' has no attribute {name!r}")
