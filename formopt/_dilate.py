@@ -83,11 +83,14 @@ _BYTE_LANES = np.uint64(0x0101010101010101)
 _BIT_SHIFTS = np.arange(8, dtype=np.uint64)[:, None]
 
 
-def _unpack_rows_strided(packed: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`_pack_rows_strided`: a bool array of ``8·words`` rows."""
+def _unpack_rows_strided(packed: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Inverse of :func:`_pack_rows_strided`: a bool array of ``8·words`` rows.
+
+    ``out``: an optional C-contiguous uint8 buffer of ``8·words × cols`` to fill.
+    """
     s, n = packed.shape
     p64 = packed.reshape(-1).view(np.uint64)
-    out = np.empty((8, s * n), dtype=np.uint8)
+    out = np.empty((8, s * n), dtype=np.uint8) if out is None else out.reshape(8, s * n)
     for j in range(8):
         o64 = out[j].view(np.uint64)
         np.right_shift(p64, np.uint64(j), out=o64)
@@ -147,21 +150,30 @@ def _blocked_bits(
     blocks of a sparse table ``T_j[c] = OR(src[c : c + 2^j])`` along the columns; runs
     of kernel rows are OR-reduced through one strided view each.
     """
-    rows, cols = occupied.shape
-    dr_min, dr_max, lo_min, hi_max = _extent(kernels)
-    va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
-    vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
-    if va1 <= va0 or vb1 <= vb0:
-        return np.ones((rows, cols), dtype=bool)
-    words = -(-rows // 8)
-    while (words * cols) % 8:  # whole 64-bit lanes for packing and shifting
-        words += 1
+    return _blocked_bits_many(occupied, unknown, (tuple(kernels),))[0]
+
+
+def _blocked_bits_many(
+    occupied: np.ndarray, unknown: np.ndarray | None,
+    kernel_sets: Sequence[Sequence[CellSpans]],
+) -> np.ndarray:
+    """:func:`_blocked_bits` for several kernel sets on one source: packed once.
+
+    The packing and the sparse table depend only on the source and the sets' union
+    extent, so many small kernel sets (the heading bins of a lifted FLO) share them.
+    Returns a ``(sets, rows, cols)`` bool array.
+    """
+    src = occupied if unknown is None else np.logical_or(occupied, unknown)
+    return _blocked_bits_sources([src], [(tuple(ks),) for ks in kernel_sets])
+
+
+def _tables(source: np.ndarray, words: int, kernels: Sequence[CellSpans]):
+    """Packed, row-shifted sparse tables of one source for ``kernels``: (tables, base_row)."""
+    rows, cols = source.shape
+    dr_min, dr_max, _, _ = _extent(kernels)
     buf = np.empty((8 * words, cols), dtype=np.uint8)
     buf[rows:] = 0
-    if unknown is None:
-        buf[:rows] = occupied
-    else:
-        np.logical_or(occupied, unknown, out=buf[:rows].view(bool))
+    buf[:rows] = source
     x = _pack_rows_strided(buf, words)
     # Byte row w + dr of the source, for w in [0, words) and every kernel dr: row
     # k·words + w + dr is bit k + q of byte row (w + dr) mod words, q = (w + dr) // words.
@@ -175,7 +187,6 @@ def _blocked_bits(
         elif -8 < qv < 8:
             _shift_bytes(x, qv, y3[i])
     y = y3.reshape(-1, cols)
-    base_row = g0 * words
     widths = [int((k.hi - k.lo).max()) + 1 for k in kernels]
     tables = [y]
     while 2 ** len(tables) <= max(widths):
@@ -184,47 +195,82 @@ def _blocked_bits(
         np.bitwise_or(prev[:, :-step], prev[:, step:], out=t[:, :-step])
         t[:, -step:] = prev[:, -step:]
         tables.append(t)
+    return tables, g0 * words
+
+
+def _blocked_bits_sources(
+    sources: Sequence[np.ndarray], kernel_sets: Sequence[Sequence[Sequence[CellSpans]]],
+) -> np.ndarray:
+    """Several sources, several kernel sets: set ``q`` blocks a leader cell if source
+    ``j`` dilated by ``kernel_sets[q][j]`` does (OR over ``j``). Each source is packed
+    once; each set has one accumulator. Returns a ``(sets, rows, cols)`` bool array.
+    """
+    rows, cols = sources[0].shape
+    words = -(-rows // 8)
+    while (words * cols) % 8:  # whole 64-bit lanes for packing and shifting
+        words += 1
+    built = []
+    for j, src in enumerate(sources):
+        ks = [k for per in kernel_sets for k in per[j]]
+        built.append(_tables(src, words, ks) if ks else None)
+    row = np.arange(8 * words).reshape(8, words)  # row[k, w] = leader row of bit k, byte w
+    res = np.empty((len(kernel_sets), 8 * words, cols), dtype=np.uint8)
+    for q, per in enumerate(kernel_sets):
+        parts = [(built[j], tuple(ks)) for j, ks in enumerate(per) if ks]
+        _accumulate(parts, words, rows, cols, row, res[q])
+    return res[:, :rows].view(bool)
+
+
+def _accumulate(parts, words: int, rows: int, cols: int, row: np.ndarray,
+                out: np.ndarray) -> None:
+    """OR every lookup of each ``((tables, base_row), kernels)`` part; unpack into ``out``."""
+    dr_min, dr_max, lo_min, hi_max = _extent([k for _, ks in parts for k in ks])
+    va0, va1 = max(0, -dr_min), min(rows, rows - dr_max)
+    vb0, vb1 = max(0, -lo_min), min(cols, cols - hi_max)
+    if va1 <= va0 or vb1 <= vb0:
+        out[...] = 1
+        return
     # Leader cells whose kernel leaves the map see outside space: all their bits set.
     acc = np.zeros((words, cols), dtype=np.uint8)
     acc[:, :vb0] = 255
     acc[:, vb1:] = 255
-    row = np.arange(8 * words).reshape(8, words)  # row[k, w] = leader row of bit k, byte w
     bad = (row < va0) | (row >= va1)
     acc |= (bad * (1 << np.arange(8))[:, None]).sum(axis=0).astype(np.uint8)[:, None]
     win = acc[:, vb0:vb1]
     n = vb1 - vb0
-    if words * n <= _GATHER_PLANE_BYTES:
-        for level, dd, cc in _planes_by_level(tuple(kernels)):
-            t = tables[level]
+    tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
+    for (tables, base_row), kernels in parts:
+        if words * n <= _GATHER_PLANE_BYTES:
+            for level, dd, cc in _planes_by_level(tuple(kernels)):
+                t = tables[level]
+                s0, s1 = t.strides
+                # view[r, c] is the plane t[r : r + words, c : c + n] (a sliding window).
+                view = np.ndarray(
+                    (t.shape[0] - words + 1, t.shape[1] - n + 1, words, n),
+                    dtype=t.dtype,
+                    buffer=t,
+                    strides=(s0, s1, s0, s1),
+                )
+                win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
+            continue
+        for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
+            t = tables[j]
+            r0, c0 = d - base_row, vb0 + c
+            if length == 1:
+                win |= t[r0 : r0 + words, c0 : c0 + n]
+                continue
+            # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
             s0, s1 = t.strides
-            # view[r, c] is the plane t[r : r + words, c : c + n] (a sliding window).
-            view = np.ndarray(
-                (t.shape[0] - words + 1, t.shape[1] - n + 1, words, n),
+            run = np.ndarray(
+                (length, words, n),
                 dtype=t.dtype,
                 buffer=t,
-                strides=(s0, s1, s0, s1),
+                offset=r0 * s0 + c0 * s1,
+                strides=(s0 + step * s1, s0, s1),
             )
-            win |= np.bitwise_or.reduce(view[dd - base_row, cc + vb0], axis=0)
-        return _unpack_rows_strided(acc)[:rows]
-    tmp = np.empty((words, n), dtype=np.uint8)  # reused: big fresh arrays page-fault
-    for j, d, c, step, length in _sorted_lookups(tuple(kernels)):
-        t = tables[j]
-        r0, c0 = d - base_row, vb0 + c
-        if length == 1:
-            win |= t[r0 : r0 + words, c0 : c0 + n]
-            continue
-        # Row i of the run reads t[r0 + i + w, c0 + i·step + b]: one strided view.
-        s0, s1 = t.strides
-        run = np.ndarray(
-            (length, words, n),
-            dtype=t.dtype,
-            buffer=t,
-            offset=r0 * s0 + c0 * s1,
-            strides=(s0 + step * s1, s0, s1),
-        )
-        np.bitwise_or.reduce(run, axis=0, out=tmp)
-        win |= tmp
-    return _unpack_rows_strided(acc)[:rows]
+            np.bitwise_or.reduce(run, axis=0, out=tmp)
+            win |= tmp
+    _unpack_rows_strided(acc, out)
 
 
 @functools.lru_cache(maxsize=64)
