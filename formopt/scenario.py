@@ -56,6 +56,7 @@ _TOP_KEYS = (
     "map", "map_resolution_m", "start", "goal", "formation", "duration_s", "dt_s",
     "goal_tolerance_m", "planner", "disturbance", "sensor", "robot", "certify",
     "controller",
+    "formation_motion",
 )
 _REQUIRED = ("map", "start", "goal", "formation", "duration_s", "dt_s")
 _PLANNER_KEYS = ("kind", "control_period_s", "speed_max", "kp")
@@ -257,6 +258,7 @@ class Scenario:
     source: Path | None = None
     map_path: Path | None = None
     controller_period_s: float | None = None
+    formation_motion: Any = None  # formopt.rotation.FormationMotion (issue 12) or None
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, OccupancyGrid):
@@ -472,6 +474,11 @@ def scenario_from_mapping(
         robot = UnicycleParams(**rtab)
     ctab = _check_keys(data.get("certify", {}), _CERTIFY_KEYS, "[certify]")
     ktab = _check_keys(data.get("controller", {}), _CONTROLLER_KEYS, "[controller]")
+    motion = None
+    if "formation_motion" in data:
+        from formopt.rotation.motion import motion_from_mapping
+
+        motion = motion_from_mapping(data["formation_motion"])
     if extra:
         _validate_planner(planner, formation)
 
@@ -491,6 +498,7 @@ def scenario_from_mapping(
         source=source,
         map_path=map_path,
         controller_period_s=ktab.get("period_s"),
+        formation_motion=motion,
     )
 
 
