@@ -77,6 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
+    p = sub.add_parser("where", help="admissible leader starts and goals near a point")
+    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p.add_argument("--near", nargs=2, type=float, default=None, metavar=("X", "Y"),
+                   help="list positions near this point (default: the scenario's start "
+                   "for starts, its goal for goals)")
+    p.add_argument("--count", type=int, default=5, help="positions per list (default: 5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
     p = sub.add_parser("run", help="simulate a scenario in closed loop")
     p.add_argument("scenario", metavar="SCENARIO.toml")
     p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,

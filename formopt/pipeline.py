@@ -272,6 +272,7 @@ def prepare(scenario: Scenario) -> Setup:
         Naming the first check that fails.
     """
     import formopt.planner as planner
+    from formopt.where import check_endpoints
 
     check_leader_disturbance(scenario)
     truth = true_grid(scenario.grid)
@@ -279,18 +280,8 @@ def prepare(scenario: Scenario) -> Setup:
                        scenario.robot)
     check_certified_limits(scenario, maps.certificate)
     flo = maps.flo
-    for name, xy in (("start", scenario.start), ("goal", scenario.goal)):
-        r, c = scenario.grid.cell_of(np.asarray(xy))
-        if bool(truth.occupied[r, c]):
-            raise InfeasibleError(
-                f"{name} {list(xy)} lies in an obstacle cell of the map; expected a free {name}"
-            )
-        if not bool(flo.is_free(np.asarray(xy))):
-            raise InfeasibleError(
-                f"{name} {list(xy)} lies in the formation-leader obstacle map (FLO): some "
-                f"robot's certified region (grown by its body) would touch an obstacle; "
-                f"expected a {name} outside the FLO"
-            )
+    # Which robot hits which obstacle, and the nearest admissible position (where.py).
+    check_endpoints(flo, scenario.formation.names, scenario.start, scenario.goal)
     maps = maps.with_nf(truth, scenario.goal)
     nf = maps.nf
     if not bool(nf.reachable(np.asarray(scenario.start))):

@@ -1,0 +1,71 @@
+"""``formopt where SCENARIO.toml``: admissible leader starts and goals near a point.
+
+On the FLO ``formopt run`` plans on (true map, the scenario's certification method,
+unicycle bodies grown; :func:`formopt.pipeline.leader_maps`), says whether the
+scenario's start and goal are admissible (and why not) and lists the nearest admissible
+starts (connected to the goal) and goals (connected to the start), :mod:`formopt.where`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from formopt.commands._io import print_json
+from formopt.exceptions import ScenarioError
+
+__all__ = ["run"]
+
+
+def _side(flo: Any, names: tuple[str, ...], name: str, xy: Any, other_name: str,
+          other: Any, near: Any, count: int) -> dict[str, Any]:
+    from formopt.where import _admissible_cell, admissible_near, component_of, endpoint_problem
+
+    problem = endpoint_problem(flo, names, name, xy, other_name, other)
+    anchored = _admissible_cell(flo, other) is not None
+    found = admissible_near(flo, near, component_of(flo, other), count)
+    return {
+        "xy": [float(v) for v in xy],
+        "admissible": problem is None,
+        "problem": problem,
+        "near": [float(v) for v in near],
+        "connected_to": other_name if anchored else "largest free region",
+        "candidates": [{"x": c.xy[0], "y": c.xy[1], "distance_m": c.distance_m,
+                        "margin_m": c.margin_m} for c in found],
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compute the scenario's FLO, report its start/goal and admissible ones nearby."""
+    from formopt.pipeline import leader_maps, true_grid
+    from formopt.scenario import load_scenario
+    from formopt.where import connected
+
+    if args.count < 1:
+        raise ScenarioError(f"where: --count expected an integer >= 1, got {args.count}")
+    sc = load_scenario(args.scenario)
+    maps = leader_maps(true_grid(sc.grid), sc.formation, sc.certify_method, None, sc.robot)
+    flo = maps.flo
+    names = sc.formation.names
+    start_near = sc.start if args.near is None else args.near
+    goal_near = sc.goal if args.near is None else args.near
+    out = {
+        "start": _side(flo, names, "start", sc.start, "goal", sc.goal, start_near, args.count),
+        "goal": _side(flo, names, "goal", sc.goal, "start", sc.start, goal_near, args.count),
+        "connected": connected(flo, sc.start, sc.goal),
+    }
+    if args.json:
+        print_json(out)
+        return 0
+    for name in ("start", "goal"):
+        side = out[name]
+        state = "admissible" if side["admissible"] else side["problem"]
+        print(f"{name} {side['xy']}: {state}")
+        print(f"  admissible {name}s near {side['near']} (connected to the "
+              f"{side['connected_to']}):")
+        for c in side["candidates"]:
+            print(f"    [{c['x']:.6g}, {c['y']:.6g}]  {c['distance_m']:.3f} m away, "
+                  f"margin {c['margin_m']:.3f} m")
+    if out["start"]["admissible"] and out["goal"]["admissible"] and not out["connected"]:
+        print("start and goal are not connected in the free space of the FLO")
+    return 0
