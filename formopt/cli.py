@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the scenario's planner kind")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
     p.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    p.add_argument("--csv", action="store_true",
+                   help="also write DIR/trajectory.csv, one row per step and robot (needs --out)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 

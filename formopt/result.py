@@ -147,3 +147,118 @@ class SimulationResult:
             "ur_tolerance_m": UR_TOLERANCE_M,
             "robots": robots,
         }
+
+    def unicycle_state(self) -> dict[str, np.ndarray] | None:
+        """Unicycle heading, speeds and inputs per step and robot, ``None`` without unicycles.
+
+        Reconstructed exactly from the recorded step-start state: the body centre and
+        heading ``θ`` give the wheel axis, the point velocity gives ``v`` (along ``θ``)
+        and ``ω`` (across it, over the offset ``L``, :func:`formopt.robot.point_state`),
+        and force and torque are the feedback-linearising inputs for the recorded
+        commanded acceleration, saturated at the limits
+        (:func:`formopt.robot.linearizing_inputs`) — the inputs the integrator applies at
+        the start of each step.
+
+        Returns
+        -------
+        dict of str to (steps, n) float arrays, or None
+            ``heading`` (rad), ``speed`` (``v``, m/s), ``turn_rate`` (``ω``, rad/s),
+            ``force`` (N), ``torque`` (N·m).
+        """
+        robot = self.scenario.robot
+        if self.headings is None or robot is None:
+            return None
+        from formopt.robot import linearizing_inputs
+
+        th = np.asarray(self.headings, dtype=float)
+        c, s = np.cos(th), np.sin(th)
+        vx, vy = self.velocities[..., 0], self.velocities[..., 1]
+        v = vx * c + vy * s
+        w = (-vx * s + vy * c) / robot.offset_m
+        state = np.stack([self.body_positions[..., 0], self.body_positions[..., 1], th, v, w],
+                         axis=-1)
+        force, torque, _ = linearizing_inputs(state.reshape(-1, 5),
+                                              self.accel.reshape(-1, 2), robot)
+        return {"heading": th, "speed": v, "turn_rate": w,
+                "force": force.reshape(th.shape), "torque": torque.reshape(th.shape)}
+
+    def trajectory_table(self) -> dict[str, np.ndarray]:
+        """The trajectories as columns, one row per step and robot (step-major).
+
+        Columns: ``t`` (s), ``robot`` (name), ``x``, ``y`` (controlled point, m),
+        ``vx``, ``vy`` (m/s), ``deviation`` (``‖y_i‖``, m), ``clearance`` (body centre
+        to the nearest true obstacle, m); for unicycles also ``body_x``, ``body_y`` (wheel
+        axis, m) and the columns of :meth:`unicycle_state`. The rows of step ``k`` are
+        ``k·n … k·n + n − 1`` in formation order.
+        """
+        steps, n = self.deviation.shape
+        cols: dict[str, np.ndarray] = {
+            "t": np.repeat(self.t, n),
+            "robot": np.tile(np.array(self.names, dtype=object), steps),
+            "x": self.positions[..., 0].ravel(),
+            "y": self.positions[..., 1].ravel(),
+            "vx": self.velocities[..., 0].ravel(),
+            "vy": self.velocities[..., 1].ravel(),
+            "deviation": self.deviation.ravel(),
+            "clearance": self.clearance.ravel(),
+        }
+        uni = self.unicycle_state()
+        if uni is not None:
+            cols["body_x"] = self.body_positions[..., 0].ravel()
+            cols["body_y"] = self.body_positions[..., 1].ravel()
+            cols.update({k: a.ravel() for k, a in uni.items()})
+        return cols
+
+    def to_pandas(self) -> Any:
+        """The trajectories as a :class:`pandas.DataFrame` (:meth:`trajectory_table`)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.trajectory_table())
+
+    def plot(self) -> dict[str, Any]:
+        """The run's figures (those ``formopt run --out`` writes) as matplotlib figures.
+
+        Returns
+        -------
+        dict of str to matplotlib.figure.Figure
+            ``run`` (trajectories with certified regions over map and FLO, paper
+            Fig. 7), ``flo_nf_path`` (Fig. 8), ``deviation`` and ``values``.
+        """
+        from formopt import plot
+
+        sc = self.scenario
+        flo = self.flo.blocked
+        li = self.leader_index
+        return {
+            "run": plot.plot_run(sc.grid, flo, self.positions, self.names, self.radius,
+                                 self.planning_body_radius, t=self.t,
+                                 offsets=self.offsets_from_leader, leader_index=li,
+                                 goal=sc.goal),
+            "flo_nf_path": plot.plot_flo_nf_path(sc.grid, flo, self.nf.values,
+                                                 self.positions[:, li], goal=sc.goal),
+            "deviation": plot.plot_deviation(self.t, self.deviation, self.radius, self.names),
+            "values": plot.plot_values(
+                self.control_t,
+                {"V(x(t))": self.leader_values, "V(x(T)) of the plan": self.leader_plan_values},
+            ),
+        }
+
+    def _repr_png_(self) -> bytes:
+        """PNG of the run figure (paper Fig. 7), for Jupyter's rich display."""
+        import io
+
+        import matplotlib.pyplot as plt
+
+        from formopt import plot
+
+        sc = self.scenario
+        fig = plot.plot_run(sc.grid, self.flo.blocked, self.positions, self.names, self.radius,
+                            self.planning_body_radius, t=self.t,
+                            offsets=self.offsets_from_leader, leader_index=self.leader_index,
+                            goal=sc.goal)
+        buf = io.BytesIO()
+        try:
+            fig.savefig(buf, format="png")
+        finally:
+            plt.close(fig)
+        return buf.getvalue()

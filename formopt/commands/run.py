@@ -3,7 +3,9 @@
 Files in ``--out DIR`` (DESIGN.md): ``trajectory.npz`` (``t``, ``positions``,
 ``names``, ``body_radius`` and the monitors), ``summary.json`` (= what ``--json``
 prints) and the figures ``run.png`` (paper Fig. 7), ``flo_nf_path.png`` (Fig. 8),
-``deviation.png``, ``values.png``; ``--animate`` adds ``run.gif``.
+``deviation.png``, ``values.png``; ``--animate`` adds ``run.gif``, ``--csv``
+``trajectory.csv`` (one row per step and robot). Unicycle runs also store
+``unicycle_heading``, ``_speed``, ``_turn_rate``, ``_force``, ``_torque`` in the npz.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from formopt.commands._io import output_dir, print_json, record_outputs
+from formopt.exceptions import FormoptError
 
 __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
 
@@ -23,6 +26,7 @@ __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
 GIF_FRAMES = 80
 FIGURES = ("run.png", "flo_nf_path.png", "deviation.png", "values.png")
 FILES = ("trajectory.npz", "summary.json", *FIGURES)
+CSV = "trajectory.csv"
 
 
 def save_trajectory(path: Path, result: Any) -> None:
@@ -47,6 +51,8 @@ def save_trajectory(path: Path, result: Any) -> None:
         discrete_values=result.discrete_values,
         solve_s=result.solve_s,
         fallbacks=result.fallbacks,
+        # Unicycles: heading, v, ω, force, torque per step and robot (result.unicycle_state).
+        **{f"unicycle_{k}": a for k, a in (result.unicycle_state() or {}).items()},
     )
 
 
@@ -54,25 +60,14 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     """The run's figures as PNG (and GIF) in ``out``; returns the written paths."""
     from formopt import plot
 
+    # The figures of SimulationResult.plot(): one definition for the CLI and the library.
+    figs = {f"{name}.png": fig for name, fig in result.plot().items()}
     sc = result.scenario
     grid = sc.grid
     flo = result.flo.blocked
     common = dict(offsets=result.offsets_from_leader, leader_index=result.leader_index,
                   goal=sc.goal)
     written = []
-    figs = {
-        "run.png": plot.plot_run(grid, flo, result.positions, result.names, result.radius,
-                                 result.planning_body_radius, t=result.t, **common),
-        "flo_nf_path.png": plot.plot_flo_nf_path(grid, flo, result.nf.values,
-                                                 result.positions[:, result.leader_index],
-                                                 goal=sc.goal),
-        "deviation.png": plot.plot_deviation(result.t, result.deviation, result.radius,
-                                             result.names),
-        "values.png": plot.plot_values(
-            result.control_t,
-            {"V(x(t))": result.leader_values, "V(x(T)) of the plan": result.leader_plan_values},
-        ),
-    }
     for name, fig in figs.items():
         written.append(plot.save(fig, out / f"{prefix}{name}"))
     if animate:
@@ -83,13 +78,23 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     return written
 
 
-def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool) -> list[Path]:
-    """Write trajectory, summary and figures of one run into ``out``."""
+def save_csv(path: Path, result: Any) -> None:
+    """``trajectory.csv``: one row per step and robot (:meth:`SimulationResult.to_pandas`)."""
+    result.to_pandas().to_csv(path, index=False)
+
+
+def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool,
+                  csv: bool = False) -> list[Path]:
+    """Write trajectory, summary and figures of one run into ``out`` (``csv``: the table)."""
     traj = out / "trajectory.npz"
     save_trajectory(traj, result)
+    tables = []
+    if csv:
+        tables.append(out / CSV)
+        save_csv(tables[0], result)
     summ = out / "summary.json"
     summ.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    paths = [traj, summ, *write_figures(out, result, animate=animate)]
+    paths = [traj, *tables, summ, *write_figures(out, result, animate=animate)]
     record_outputs(paths)
     return paths
 
@@ -120,16 +125,19 @@ def run(args: argparse.Namespace) -> int:
     from formopt.scenario import load_scenario
     from formopt.simulate import simulate
 
+    csv = bool(getattr(args, "csv", False))
+    if csv and not args.out:
+        raise FormoptError("run: --csv writes DIR/trajectory.csv; expected --out DIR with it")
     scenario = load_scenario(args.scenario)
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).
     setup = check_feasible(scenario)
-    names = FILES + (("run.gif",) if args.animate else ())
+    names = FILES + (("run.gif",) if args.animate else ()) + ((CSV,) if csv else ())
     out = output_dir(args.out, names, args.force) if args.out else None
     result = simulate(scenario, setup, planner_kind=args.planner, progress=True)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
-    written = write_outputs(out, result, summary, animate=args.animate) if out else []
+    written = write_outputs(out, result, summary, animate=args.animate, csv=csv) if out else []
     if args.json:
         print_json(summary)
     else:
