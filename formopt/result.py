@@ -64,6 +64,12 @@ class SimulationResult:
     plan_steps: tuple[Any, ...] = ()  # the planner's PlanStep of every control period
     extras: dict[str, Any] = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        # The arrays would print for pages (also as Jupyter's text/plain); say what it is.
+        return (f"SimulationResult(planner={self.planner!r}, robots={list(self.names)}, "
+                f"steps={self.t.size}, simulated_s={float(self.t[-1]):g}, "
+                f"reached_goal={bool(self.reached_goal)})")
+
     @property
     def leader_index(self) -> int:
         """Index of the leader."""
@@ -247,18 +253,14 @@ class SimulationResult:
         """PNG of the run figure (paper Fig. 7), for Jupyter's rich display."""
         import io
 
-        import matplotlib.pyplot as plt
-
         from formopt import plot
 
         sc = self.scenario
+        # plot.py draws on the Agg canvas without pyplot: no figure manager to close.
         fig = plot.plot_run(sc.grid, self.flo.blocked, self.positions, self.names, self.radius,
                             self.planning_body_radius, t=self.t,
                             offsets=self.offsets_from_leader, leader_index=self.leader_index,
                             goal=sc.goal)
         buf = io.BytesIO()
-        try:
-            fig.savefig(buf, format="png")
-        finally:
-            plt.close(fig)
+        fig.savefig(buf, format="png", dpi=100)
         return buf.getvalue()

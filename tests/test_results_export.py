@@ -146,3 +146,16 @@ def test_csv_needs_out(trap, capsys):
     assert main(["run", str(trap), "--csv"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--out DIR" in err
+
+
+def test_plot_and_rich_display(unicycle_run):
+    r, _ = unicycle_run
+    figs = r.plot()
+    assert set(figs) == {"run", "flo_nf_path", "deviation", "values"}
+    from matplotlib.figure import Figure
+
+    assert all(isinstance(f, Figure) and f.axes for f in figs.values())
+    png = r._repr_png_()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert repr(r).startswith("SimulationResult(planner='discrete', robots=['a', 'b']")
+    assert len(repr(r)) < 200
