@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="list positions near this point (default: the scenario's start "
                    "for starts, its goal for goals)")
     p.add_argument("--count", type=int, default=5, help="positions per list (default: 5)")
+    p.add_argument("--min-margin", type=float, default=0.0, metavar="M",
+                   help="only positions at least M m from the FLO (default: 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
     p = sub.add_parser("run", help="simulate a scenario in closed loop")

@@ -183,8 +183,8 @@ def component_of(flo: Any, xy: Any | None) -> np.ndarray:
     return labels == int(np.argmax(sizes))
 
 
-def admissible_near(flo: Any, near: Any, component: np.ndarray, count: int = 1
-                    ) -> list[Candidate]:
+def admissible_near(flo: Any, near: Any, component: np.ndarray, count: int = 1, *,
+                    min_margin_m: float = 0.0) -> list[Candidate]:
     """The ``count`` cell centres of ``component`` nearest to ``near``, nearest first.
 
     Parameters
@@ -196,8 +196,16 @@ def admissible_near(flo: Any, near: Any, component: np.ndarray, count: int = 1
         Free cells to choose from (:func:`component_of`).
     count : int
         How many positions at most.
+    min_margin_m : float
+        Only positions at least this far from every FLO cell (``margin_m``). Cells are
+        preselected by a lower bound (centre distance to the nearest blocked centre
+        minus half a cell diagonal), so a few cells just above the bound may be skipped.
     """
     grid = flo.grid
+    h = grid.resolution_m
+    if min_margin_m > 0:
+        low = ndimage.distance_transform_edt(flo.free) * h - h / math.sqrt(2.0)
+        component = component & (low >= min_margin_m)
     rows, cols = np.nonzero(component)
     if rows.size == 0 or count < 1:
         return []
@@ -207,7 +215,6 @@ def admissible_near(flo: Any, near: Any, component: np.ndarray, count: int = 1
     pick = np.argpartition(d, k - 1)[:k]
     pick = pick[np.lexsort((cols[pick], rows[pick], d[pick]))]
     # Exact distance from each pick to the nearest blocked cell's closed square.
-    h = grid.resolution_m
     br, bc = np.nonzero(flo.blocked)
     out = []
     for j in pick:

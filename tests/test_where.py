@@ -163,3 +163,29 @@ def test_where_text_and_bad_count(capsys):
     assert "start [-1.6, 0.55]: admissible" in out and out.count(" m away, margin ") == 4
     assert main(["where", str(path), "--count", "0"]) == 2
     assert "--count" in capsys.readouterr().err
+
+
+def test_min_margin_keeps_only_roomy_positions(capsys):
+    path = EXAMPLES / "turtlebot3_world.toml"
+    args = ["where", str(path), "--near", "0", "0", "--count", "3", "--json"]
+    assert main(args) == 0
+    tight = json.loads(capsys.readouterr().out)["start"]["candidates"]
+    assert main([*args, "--min-margin", "0.2"]) == 0
+    roomy = json.loads(capsys.readouterr().out)["start"]["candidates"]
+    assert min(c["margin_m"] for c in tight) < 0.2 <= min(c["margin_m"] for c in roomy)
+    assert roomy[0]["distance_m"] >= tight[-1]["distance_m"]
+    assert main([*args, "--min-margin", "-1"]) == 2
+    assert "--min-margin" in capsys.readouterr().err
+
+
+def test_map_edge_is_named_as_the_obstacle():
+    from formopt.flo import Disc, leader_obstacles
+
+    room = OccupancyGrid(np.zeros((20, 20), dtype=bool), 0.1, (0.0, 0.0))
+    flo = leader_obstacles(room, [Disc((0.0, 0.0), 0.1), Disc((-0.5, 0.0), 0.1)])
+    xy = (0.55, 1.0)  # the follower's disc would leave the map on the left
+    why = blocking_robot(flo, xy)
+    assert why is not None and why.robot == 1 and why.off_map and why.cell[1] < 0
+    with pytest.raises(InfeasibleError, match="robot 'b'.*beyond the map's edge") as err:
+        check_endpoints(flo, ("a", "b"), xy, (1.5, 1.0))
+    assert _suggested(str(err.value), "start")[0] > 0.55

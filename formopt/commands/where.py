@@ -18,12 +18,13 @@ __all__ = ["run"]
 
 
 def _side(flo: Any, names: tuple[str, ...], name: str, xy: Any, other_name: str,
-          other: Any, near: Any, count: int) -> dict[str, Any]:
+          other: Any, near: Any, count: int, min_margin: float) -> dict[str, Any]:
     from formopt.where import _admissible_cell, admissible_near, component_of, endpoint_problem
 
     problem = endpoint_problem(flo, names, name, xy, other_name, other)
     anchored = _admissible_cell(flo, other) is not None
-    found = admissible_near(flo, near, component_of(flo, other), count)
+    found = admissible_near(flo, near, component_of(flo, other), count,
+                            min_margin_m=min_margin)
     return {
         "xy": [float(v) for v in xy],
         "admissible": problem is None,
@@ -43,6 +44,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.count < 1:
         raise ScenarioError(f"where: --count expected an integer >= 1, got {args.count}")
+    if not args.min_margin >= 0:
+        raise ScenarioError(f"where: --min-margin expected a distance >= 0 m, "
+                            f"got {args.min_margin}")
     sc = load_scenario(args.scenario)
     maps = leader_maps(true_grid(sc.grid), sc.formation, sc.certify_method, None, sc.robot)
     flo = maps.flo
@@ -50,8 +54,10 @@ def run(args: argparse.Namespace) -> int:
     start_near = sc.start if args.near is None else args.near
     goal_near = sc.goal if args.near is None else args.near
     out = {
-        "start": _side(flo, names, "start", sc.start, "goal", sc.goal, start_near, args.count),
-        "goal": _side(flo, names, "goal", sc.goal, "start", sc.start, goal_near, args.count),
+        "start": _side(flo, names, "start", sc.start, "goal", sc.goal, start_near,
+                       args.count, args.min_margin),
+        "goal": _side(flo, names, "goal", sc.goal, "start", sc.start, goal_near,
+                      args.count, args.min_margin),
         "connected": connected(flo, sc.start, sc.goal),
     }
     if args.json:
@@ -61,8 +67,11 @@ def run(args: argparse.Namespace) -> int:
         side = out[name]
         state = "admissible" if side["admissible"] else side["problem"]
         print(f"{name} {side['xy']}: {state}")
+        room = f", margin >= {args.min_margin:g} m" if args.min_margin > 0 else ""
         print(f"  admissible {name}s near {side['near']} (connected to the "
-              f"{side['connected_to']}):")
+              f"{side['connected_to']}{room}):")
+        if not side["candidates"]:
+            print("    none")
         for c in side["candidates"]:
             print(f"    [{c['x']:.6g}, {c['y']:.6g}]  {c['distance_m']:.3f} m away, "
                   f"margin {c['margin_m']:.3f} m")
