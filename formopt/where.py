@@ -28,6 +28,7 @@ __all__ = [
     "Blocker",
     "Candidate",
     "point_cells",
+    "admissible_cell",
     "blocking_robot",
     "component_of",
     "admissible_near",
@@ -159,7 +160,9 @@ def blocking_robot(flo: Any, xy: Any) -> Blocker | None:
     return best
 
 
-def _admissible_cell(flo: Any, xy: Any) -> tuple[int, int] | None:
+def admissible_cell(flo: Any, xy: Any) -> tuple[int, int] | None:
+    """A free cell ``(row, col)`` holding ``xy`` if every cell within rounding distance of
+    it is free in ``flo`` (:func:`point_cells`), else ``None``."""
     box = point_cells(flo.grid, xy)
     if box is None or not bool(flo.free[box].all()):
         return None
@@ -175,7 +178,7 @@ def component_of(flo: Any, xy: Any | None) -> np.ndarray:
     labels, n = ndimage.label(flo.free)  # default structure: 4-connectivity
     if n == 0:
         return np.zeros(flo.free.shape, dtype=bool)
-    cell = None if xy is None else _admissible_cell(flo, xy)
+    cell = None if xy is None else admissible_cell(flo, xy)
     if cell is not None:
         return labels == labels[cell]
     sizes = np.bincount(labels.ravel())
@@ -236,7 +239,7 @@ def _fmt(xy: Any) -> str:
 
 def _suggest(flo: Any, name: str, xy: Any, other_name: str, other: Any) -> str:
     comp = component_of(flo, other)
-    linked = (f"connected to the {other_name}" if _admissible_cell(flo, other) is not None
+    linked = (f"connected to the {other_name}" if admissible_cell(flo, other) is not None
               else "in the largest free region")
     found = admissible_near(flo, xy, comp, 1)
     if not found:
@@ -260,7 +263,7 @@ def endpoint_problem(flo: Any, names: tuple[str, ...], name: str, xy: Any,
         x0, x1, y0, y1 = grid.extent
         return (f"{name} {_fmt(xy)} lies outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}]; "
                 f"expected a {name} inside it")
-    if _admissible_cell(flo, xy) is not None:
+    if admissible_cell(flo, xy) is not None:
         return None
     hint = _suggest(flo, name, xy, other_name, other)
     r, c = (int(v) for v in grid.cell_of(np.asarray(xy, dtype=float)))
@@ -309,8 +312,8 @@ def check_endpoints(flo: Any, names: tuple[str, ...], start: Any, goal: Any) -> 
 
 def connected(flo: Any, start: Any, goal: Any) -> bool:
     """Whether admissible ``start`` and ``goal`` share a 4-connected free component."""
-    cell = _admissible_cell(flo, start)
-    other = _admissible_cell(flo, goal)
+    cell = admissible_cell(flo, start)
+    other = admissible_cell(flo, goal)
     if cell is None or other is None:
         return False
     return bool(component_of(flo, goal)[cell])

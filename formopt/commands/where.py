@@ -19,10 +19,10 @@ __all__ = ["run"]
 
 def _side(flo: Any, names: tuple[str, ...], name: str, xy: Any, other_name: str,
           other: Any, near: Any, count: int, min_margin: float) -> dict[str, Any]:
-    from formopt.where import _admissible_cell, admissible_near, component_of, endpoint_problem
+    from formopt.where import admissible_cell, admissible_near, component_of, endpoint_problem
 
     problem = endpoint_problem(flo, names, name, xy, other_name, other)
-    anchored = _admissible_cell(flo, other) is not None
+    anchored = admissible_cell(flo, other) is not None
     found = admissible_near(flo, near, component_of(flo, other), count,
                             min_margin_m=min_margin)
     return {
