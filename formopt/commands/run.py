@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
 
     csv = bool(getattr(args, "csv", False))
     if csv and not args.out:
-        raise FormoptError("run: --csv writes DIR/trajectory.csv; expected --out DIR with it")
+        raise FormoptError("--csv: writes DIR/trajectory.csv; expected --out DIR with it")
     scenario = load_scenario(args.scenario)
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).

@@ -43,9 +43,9 @@ def run(args: argparse.Namespace) -> int:
     from formopt.where import connected
 
     if args.count < 1:
-        raise ScenarioError(f"where: --count expected an integer >= 1, got {args.count}")
+        raise ScenarioError(f"--count: expected an integer >= 1, got {args.count}")
     if not args.min_margin >= 0:
-        raise ScenarioError(f"where: --min-margin expected a distance >= 0 m, "
+        raise ScenarioError(f"--min-margin: expected a distance >= 0 m, "
                             f"got {args.min_margin}")
     sc = load_scenario(args.scenario)
     maps = leader_maps(true_grid(sc.grid), sc.formation, sc.certify_method, None, sc.robot)
