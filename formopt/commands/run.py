@@ -11,13 +11,12 @@ prints) and the figures ``run.png`` (paper Fig. 7), ``flo_nf_path.png`` (Fig. 8)
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from formopt.commands._io import output_dir, print_json, record_outputs
+from formopt.commands._io import open_output_dir, print_json, record_outputs, to_json
 from formopt.exceptions import FormoptError
 
 __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
@@ -93,7 +92,7 @@ def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool,
         tables.append(out / CSV)
         save_csv(tables[0], result)
     summ = out / "summary.json"
-    summ.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    summ.write_text(to_json(summary), encoding="utf-8")
     paths = [traj, *tables, summ, *write_figures(out, result, animate=animate)]
     record_outputs(paths)
     return paths
@@ -126,22 +125,26 @@ def run(args: argparse.Namespace) -> int:
     from formopt.simulate import simulate
 
     csv = bool(getattr(args, "csv", False))
-    if csv and not args.out:
+    if csv and args.out is None:
         raise FormoptError("--csv: writes DIR/trajectory.csv; expected --out DIR with it")
     scenario = load_scenario(args.scenario)
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).
     setup = check_feasible(scenario)
     names = FILES + (("run.gif",) if args.animate else ()) + ((CSV,) if csv else ())
-    out = output_dir(args.out, names, args.force) if args.out else None
+    # Checked, created and locked before simulating; outputs are staged and moved in
+    # at the end (commit), so a failed or killed run leaves the folder as it was.
+    out = open_output_dir(args.out, names, args.force) if args.out is not None else None
     result = simulate(scenario, setup, planner_kind=args.planner, progress=True)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
-    written = write_outputs(out, result, summary, animate=args.animate, csv=csv) if out else []
+    if out:
+        write_outputs(out.staging, result, summary, animate=args.animate, csv=csv)
+    written = out.commit() if out else []
     if args.json:
         print_json(summary)
     else:
         print(describe(summary))
         if written:
-            print(f"wrote {len(written)} files to {out}")
+            print(f"wrote {len(written)} files to {out.path}")
     return 0
