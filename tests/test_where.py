@@ -125,6 +125,10 @@ def test_run_prints_one_line_with_the_fix(tmp_path, capsys):
     from formopt.pipeline import prepare
 
     prepare(sc)  # the suggestion passes every check of a run
+    assert main(["where", str(p), "--count", "1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == err.split("error: ", 1)[1].rstrip("\n")  # the same refusal line
+    assert f"[{fix[0]:.6g}, {fix[1]:.6g}]  " in lines[2]  # ... and its fix listed first
 
 
 def test_where_lists_admissible_positions_on_both_sides(world, capsys):

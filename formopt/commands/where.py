@@ -65,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for name in ("start", "goal"):
         side = out[name]
-        state = "admissible" if side["admissible"] else side["problem"]
-        print(f"{name} {side['xy']}: {state}")
+        # A refusal line already starts with the name and the point.
+        print(f"{name} {side['xy']}: admissible" if side["admissible"] else side["problem"])
         room = f", margin >= {args.min_margin:g} m" if args.min_margin > 0 else ""
         print(f"  admissible {name}s near {side['near']} (connected to the "
               f"{side['connected_to']}{room}):")
