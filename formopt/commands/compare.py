@@ -14,6 +14,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from formopt.commands._io import open_output_dir, print_json, to_json
 from formopt.compare import PLANNERS, VALUE_TOLERANCE, compare, run_planners
 
@@ -30,14 +32,18 @@ def describe(report: dict[str, Any]) -> str:
             return "yes" if v else "no"
         return f"{v:.3f}" if isinstance(v, float) else str(v)
 
-    for key in ("reached_goal", "time_to_goal_s", "path_length_m", "min_clearance_m",
-                "fallbacks", "collisions", "ur_violations"):
+    for key in ("reached_goal", "time_to_goal_s", "path_length_m", "mean_speed_m_s",
+                "min_clearance_m", "fallbacks", "fallback_rate", "collisions",
+                "ur_violations"):
         rows.append((key, *(fmt(p[key]) for p in report["planners"].values())))
     for stat in ("median", "p95", "max"):
         rows.append((f"solve_ms {stat}",
                      *(fmt(p["solve_ms"][stat]) for p in report["planners"].values())))
     width = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, width, strict=True)) for r in rows]
+    for kind, p in report["planners"].items():
+        if p.get("not_reached_reason"):
+            lines.append(f"{kind} did not reach the goal: {p['not_reached_reason']}")
     frac = report["terminal_value_le_discrete_fraction"]
     lines.append(f"terminal_value_le_discrete_fraction: {fmt(frac)}")
     own = report.get("solver_value_le_discrete_fraction")
@@ -58,6 +64,11 @@ def _figures(out: Path, results: dict[str, Any]) -> list[Path]:
         "values.png": plot.plot_values({k: r.control_t for k, r in results.items()},
                                        {k: r.leader_values for k, r in results.items()},
                                        ylabel="V(x(t)) = ½‖ṙ‖² + (kp/2)·NF(r)"),
+        "speed.png": plot.plot_values({k: r.t for k, r in results.items()},
+                                      {k: np.hypot(*r.velocities[:, ld].T)
+                                       for k, r in results.items()},
+                                      ylabel="leader speed ‖ṙ‖, m/s",
+                                      title="leader speed along the run"),
     }
     written = []
     for name, fig in figs.items():
@@ -75,10 +86,12 @@ def run(args: argparse.Namespace) -> int:
     setup = check_feasible(scenario)
     if args.out is not None:
         # One locked, staged folder for all planners (committed at the end).
-        out = open_output_dir(args.out, ("compare.json", "compare.png", "values.png",
+        out = open_output_dir(args.out, ("compare.json", "compare.png", "values.png", "speed.png",
                                          *(f"{k}/{n}" for k in PLANNERS for n in run_cmd.FILES)),
                               args.force)
     results = run_planners(scenario, PLANNERS, setup, progress=True)
+    for result in results.values():
+        run_cmd._warn_fallbacks(result.summary())
     report = {"scenario": str(args.scenario), **compare(results)}
     if args.out is not None:
         for kind, result in results.items():

@@ -118,6 +118,16 @@ def describe(summary: dict) -> str:
     )
 
 
+def _warn_fallbacks(summary: dict) -> None:
+    import warnings
+
+    from formopt.planner.config import fallback_warning
+
+    msg = fallback_warning(summary["planner"], summary["fallbacks"], summary["control_steps"])
+    if msg:
+        warnings.warn(msg, stacklevel=2)
+
+
 def run(args: argparse.Namespace) -> int:
     """Load, check feasibility, simulate, report; write outputs with ``--out``."""
     from formopt.pipeline import check_feasible
@@ -140,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
     out = open_output_dir(args.out, names, args.force) if args.out is not None else None
     result = simulate(scenario, setup, planner_kind=args.planner, progress=True)
     summary = result.summary()
+    _warn_fallbacks(summary)
     summary["scenario"] = str(args.scenario)
     if out:
         write_outputs(out.staging, result, summary, animate=args.animate, csv=csv)
