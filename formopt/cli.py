@@ -134,6 +134,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
+    p = sub.add_parser("where", help="admissible leader starts and goals near a point")
+    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p.add_argument("--near", nargs=2, type=float, default=None, metavar=("X", "Y"),
+                   help="list positions near this point (default: the scenario's start "
+                   "for starts, its goal for goals)")
+    p.add_argument("--count", type=int, default=5, help="positions per list (default: 5)")
+    p.add_argument("--min-margin", type=float, default=0.0, metavar="M",
+                   help="only positions at least M m from the FLO (default: 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
     p = sub.add_parser("run", help="simulate a scenario in closed loop")
     p.add_argument("scenario", metavar="SCENARIO.toml")
     p.add_argument("--planner", choices=PLANNER_KINDS, default=None,
@@ -142,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the scenario's [disturbance] seed")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
     p.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    p.add_argument("--csv", action="store_true",
+                   help="also write DIR/trajectory.csv, one row per step and robot (needs --out)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 

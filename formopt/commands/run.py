@@ -3,7 +3,9 @@
 Files in ``--out DIR`` (DESIGN.md): ``trajectory.npz`` (``t``, ``positions``,
 ``names``, ``body_radius`` and the monitors), ``summary.json`` (= what ``--json``
 prints) and the figures ``run.png`` (paper Fig. 7), ``flo_nf_path.png`` (Fig. 8),
-``deviation.png``, ``values.png``; ``--animate`` adds ``run.gif``.
+``deviation.png``, ``values.png``; ``--animate`` adds ``run.gif``, ``--csv``
+``trajectory.csv`` (one row per step and robot). Unicycle runs also store
+``unicycle_heading``, ``_speed``, ``_turn_rate``, ``_force``, ``_torque`` in the npz.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from formopt.commands._io import open_output_dir, print_json, record_outputs, to_json
+from formopt.exceptions import FormoptError
 
 __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
 
@@ -22,6 +25,7 @@ __all__ = ["run", "write_outputs", "FILES", "FIGURES"]
 GIF_FRAMES = 80
 FIGURES = ("run.png", "flo_nf_path.png", "deviation.png", "values.png")
 FILES = ("trajectory.npz", "summary.json", *FIGURES)
+CSV = "trajectory.csv"
 
 
 def save_trajectory(path: Path, result: Any) -> None:
@@ -46,6 +50,8 @@ def save_trajectory(path: Path, result: Any) -> None:
         discrete_values=result.discrete_values,
         solve_s=result.solve_s,
         fallbacks=result.fallbacks,
+        # Unicycles: heading, v, ω, force, torque per step and robot (result.unicycle_state).
+        **{f"unicycle_{k}": a for k, a in (result.unicycle_state() or {}).items()},
     )
 
 
@@ -53,25 +59,14 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     """The run's figures as PNG (and GIF) in ``out``; returns the written paths."""
     from formopt import plot
 
+    # The figures of SimulationResult.plot(): one definition for the CLI and the library.
+    figs = {f"{name}.png": fig for name, fig in result.plot().items()}
     sc = result.scenario
     grid = sc.grid
     flo = result.flo.blocked
     common = dict(offsets=result.offsets_from_leader, leader_index=result.leader_index,
                   goal=sc.goal)
     written = []
-    figs = {
-        "run.png": plot.plot_run(grid, flo, result.positions, result.names, result.radius,
-                                 result.planning_body_radius, t=result.t, **common),
-        "flo_nf_path.png": plot.plot_flo_nf_path(grid, flo, result.nf.values,
-                                                 result.positions[:, result.leader_index],
-                                                 goal=sc.goal),
-        "deviation.png": plot.plot_deviation(result.t, result.deviation, result.radius,
-                                             result.names),
-        "values.png": plot.plot_values(
-            result.control_t,
-            {"V(x(t))": result.leader_values, "V(x(T)) of the plan": result.leader_plan_values},
-        ),
-    }
     for name, fig in figs.items():
         written.append(plot.save(fig, out / f"{prefix}{name}"))
     if animate:
@@ -82,13 +77,23 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     return written
 
 
-def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool) -> list[Path]:
-    """Write trajectory, summary and figures of one run into ``out``."""
+def save_csv(path: Path, result: Any) -> None:
+    """``trajectory.csv``: one row per step and robot (:meth:`SimulationResult.to_pandas`)."""
+    result.to_pandas().to_csv(path, index=False)
+
+
+def write_outputs(out: Path, result: Any, summary: dict, *, animate: bool,
+                  csv: bool = False) -> list[Path]:
+    """Write trajectory, summary and figures of one run into ``out`` (``csv``: the table)."""
     traj = out / "trajectory.npz"
     save_trajectory(traj, result)
+    tables = []
+    if csv:
+        tables.append(out / CSV)
+        save_csv(tables[0], result)
     summ = out / "summary.json"
     summ.write_text(to_json(summary), encoding="utf-8")
-    paths = [traj, summ, *write_figures(out, result, animate=animate)]
+    paths = [traj, *tables, summ, *write_figures(out, result, animate=animate)]
     record_outputs(paths)
     return paths
 
@@ -130,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
     from formopt.scenario_io import with_overrides, write_scenario
     from formopt.simulate import simulate
 
+    csv = bool(getattr(args, "csv", False))
+    if csv and args.out is None:
+        raise FormoptError("--csv: writes DIR/trajectory.csv; expected --out DIR with it")
     scenario = with_overrides(load_scenario(args.scenario), planner=args.planner,
                               seed=getattr(args, "seed", None))
     motion = getattr(scenario, "formation_motion", None)
@@ -140,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).
     setup = check_feasible(scenario)
-    names = FILES + ("scenario.toml",) + (("run.gif",) if args.animate else ())
+    names = (FILES + ("scenario.toml",) + (("run.gif",) if args.animate else ())
+             + ((CSV,) if csv else ()))
     # Checked, created and locked before simulating; outputs are staged and moved in
     # at the end (commit), so a failed or killed run leaves the folder as it was.
     out = open_output_dir(args.out, names, args.force) if args.out is not None else None
@@ -149,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     _warn_fallbacks(summary)
     summary["scenario"] = str(args.scenario)
     if out:
-        write_outputs(out.staging, result, summary, animate=args.animate)
+        write_outputs(out.staging, result, summary, animate=args.animate, csv=csv)
         # The resolved scenario: `formopt run DIR/scenario.toml` repeats this run.
         write_scenario(out.staging / "scenario.toml", result.scenario)
     written = out.commit() if out else []
