@@ -164,15 +164,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = _install_sigterm()
         sys.stdout = _GuardedStdout(stdout)  # type: ignore[assignment]
         try:
-            code = _dispatch(args)
-            code = _flush_stdout(args.command) or code
+            try:
+                code = _dispatch(args)
+                code = _flush_stdout(args.command) or code
+            except _Terminated:  # between the command and the end of main
+                sys.stderr.write("formopt: terminated\n")
+                code = 143
         finally:
+            # The previous handler first: a SIGTERM during the clean-up must not escape.
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
             sys.stdout = stdout
             from formopt.commands._io import abort_open_outputs
 
             abort_open_outputs()  # staged outputs of a failed or interrupted command
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
     if code == 0:
         # NumPy's floating-point warnings matter only beside a result, never before an
         # error line (a huge gain overflows on its way to a clear refusal).
