@@ -210,7 +210,25 @@ def _dispatch(args: argparse.Namespace) -> int:
     except RecursionError as exc:
         return _internal(args.command, exc, trace=False)
     except Exception as exc:  # noqa: BLE001 -- an internal error: exit 1, keep the trace.
+        cause = _signal_cause(exc)
+        if cause is not None:  # e.g. Ctrl-C inside a C extension's import: ImportError
+            sys.stderr.write(f"formopt: {cause[0]}\n")
+            return cause[1]
         return _internal(args.command, exc)
+
+
+def _signal_cause(exc: BaseException) -> tuple[str, int] | None:
+    """An interrupt or SIGTERM that an extension wrapped into another exception."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, KeyboardInterrupt):
+            return "interrupted", 130
+        if isinstance(e, _Terminated):
+            return "terminated", 143
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _internal(command: str, exc: BaseException, trace: bool = True) -> int:

@@ -450,3 +450,19 @@ def test_run_without_an_admissible_step_writes_valid_json(work, capsys, monkeypa
     printed = _strict(capsys.readouterr().out)
     written = _strict((work / "o" / "summary.json").read_text())
     assert printed["final_value"] is None and written["final_value"] is None
+
+
+def test_interrupt_wrapped_by_an_extension_is_an_interrupt(work, capsys, monkeypatch):
+    # Ctrl-C while SciPy's HiGHS initialises surfaces as ImportError caused by it.
+    from formopt.commands import certify as certify_cmd
+
+    def wrapped(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(certify_cmd, "run", wrapped)
+    assert main(["certify", "f.toml"]) == 130
+    err = capsys.readouterr().err
+    assert err == "formopt: interrupted\n"
