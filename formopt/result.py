@@ -106,6 +106,9 @@ class SimulationResult:
         ]
         goal = np.asarray(self.scenario.goal)
         ratios = [r for r in dev_ratio if r is not None]
+        from formopt import __version__
+        from formopt.scenario_io import scenario_sha256
+
         # True bodies at their true centres (unicycles: the wheel-axis centre).
         robot_hits, robot_gap = robot_contacts(self.body_positions, self.body_radius)
         return {
@@ -145,5 +148,10 @@ class SimulationResult:
                 "known_fraction": float(self.known.mean()) if self.known is not None else 1.0,
             },
             "ur_tolerance_m": UR_TOLERANCE_M,
+            # What reproduces the run: the version, the disturbance seed and the SHA-256
+            # of the resolved scenario.toml (formopt.scenario_io).
+            "formopt_version": __version__,
+            "seed": self.scenario.disturbance.seed,
+            "scenario_sha256": scenario_sha256(self.scenario),
             "robots": robots,
         }
