@@ -339,7 +339,9 @@ class Scenario:
                 f"of the map's diagonal, docs/limits.md), got {self.goal_tolerance_m:g}"
             )
         gap = math.dist(self.start, self.goal)
-        if self.goal_tolerance_m >= gap > 0:
+        # Only a tolerance above the default: a start that close to the goal with the
+        # default tolerance is simply a run that is already there.
+        if self.goal_tolerance_m > GOAL_TOLERANCE_DEFAULT_M and self.goal_tolerance_m >= gap > 0:
             raise ScenarioError(
                 f"goal_tolerance_m: expected less than the start-goal distance {gap:g} m "
                 f"(the goal would count as reached at the start), got {self.goal_tolerance_m:g}"
