@@ -391,8 +391,14 @@ def test_killed_run_leaves_old_new_or_visibly_incomplete(work, sig):
     old = _tree(out)
     assert _consistent(out) == "complete"
     states = []
-    for delay in (0.8, 2.0, 4.0):
+    for delay in (0.0, 0.5, 1.5):
         p = _formopt("run", "s.toml", "--out", str(out), cwd=work, stdout=subprocess.DEVNULL)
+        # Count from the moment the run holds the folder (its staging folder exists), so
+        # a loaded machine's slow start-up cannot make the kill land in Python's imports.
+        t0 = time.monotonic()
+        while not list(out.glob(".formopt-staging-*")) and p.poll() is None:
+            assert time.monotonic() - t0 < 120
+            time.sleep(0.01)
         time.sleep(delay)
         p.send_signal(sig)
         _, err = p.communicate(timeout=300)
