@@ -149,11 +149,8 @@ def planner_config(scenario: Scenario, kind: str | None = None) -> Any:
     """The scenario's ``[planner]`` settings as a :class:`formopt.planner.PlannerConfig`."""
     from formopt.planner import PlannerConfig
 
-    p = scenario.planner
-    return PlannerConfig(kind=p.kind if kind is None else kind,
-                         control_period_s=p.control_period_s, speed_max=p.speed_max,
-                         kp=p.kp, accel_max=scenario.formation.leader_accel_max,
-                         **dict(p.options))
+    return PlannerConfig.from_settings(scenario.planner, scenario.formation.leader_accel_max,
+                                       kind=kind)
 
 
 def required_sensor_range(scenario: Scenario, extent_m: float) -> float:
