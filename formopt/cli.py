@@ -196,15 +196,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = _install_sigterm()
         sys.stdout = _GuardedStdout(stdout)  # type: ignore[assignment]
         try:
-            code = _dispatch(args)
-            code = _flush_stdout(args.command) or code
+            try:
+                code = _dispatch(args)
+                code = _flush_stdout(args.command) or code
+            except _Terminated:  # between the command and the end of main
+                sys.stderr.write("formopt: terminated\n")
+                code = 143
         finally:
+            # The previous handler first: a SIGTERM during the clean-up must not escape.
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
             sys.stdout = stdout
             from formopt.commands._io import abort_open_outputs
 
             abort_open_outputs()  # staged outputs of a failed or interrupted command
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
     if code == 0:
         # NumPy's floating-point warnings matter only beside a result, never before an
         # error line (a huge gain overflows on its way to a clear refusal).
@@ -237,7 +242,25 @@ def _dispatch(args: argparse.Namespace) -> int:
     except RecursionError as exc:
         return _internal(args.command, exc, trace=False)
     except Exception as exc:  # noqa: BLE001 -- an internal error: exit 1, keep the trace.
+        cause = _signal_cause(exc)
+        if cause is not None:  # e.g. Ctrl-C inside a C extension's import: ImportError
+            sys.stderr.write(f"formopt: {cause[0]}\n")
+            return cause[1]
         return _internal(args.command, exc)
+
+
+def _signal_cause(exc: BaseException) -> tuple[str, int] | None:
+    """An interrupt or SIGTERM that an extension wrapped into another exception."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, KeyboardInterrupt):
+            return "interrupted", 130
+        if isinstance(e, _Terminated):
+            return "terminated", 143
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _internal(command: str, exc: BaseException, trace: bool = True) -> int:
