@@ -391,8 +391,14 @@ def test_killed_run_leaves_old_new_or_visibly_incomplete(work, sig):
     old = _tree(out)
     assert _consistent(out) == "complete"
     states = []
-    for delay in (0.8, 2.0, 4.0):
+    for delay in (0.0, 0.5, 1.5):
         p = _formopt("run", "s.toml", "--out", str(out), cwd=work, stdout=subprocess.DEVNULL)
+        # Count from the moment the run holds the folder (its staging folder exists), so
+        # a loaded machine's slow start-up cannot make the kill land in Python's imports.
+        t0 = time.monotonic()
+        while not list(out.glob(".formopt-staging-*")) and p.poll() is None:
+            assert time.monotonic() - t0 < 120
+            time.sleep(0.01)
         time.sleep(delay)
         p.send_signal(sig)
         _, err = p.communicate(timeout=300)
@@ -450,3 +456,19 @@ def test_run_without_an_admissible_step_writes_valid_json(work, capsys, monkeypa
     printed = _strict(capsys.readouterr().out)
     written = _strict((work / "o" / "summary.json").read_text())
     assert printed["final_value"] is None and written["final_value"] is None
+
+
+def test_interrupt_wrapped_by_an_extension_is_an_interrupt(work, capsys, monkeypatch):
+    # Ctrl-C while SciPy's HiGHS initialises surfaces as ImportError caused by it.
+    from formopt.commands import certify as certify_cmd
+
+    def wrapped(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(certify_cmd, "run", wrapped)
+    assert main(["certify", "f.toml"]) == 130
+    err = capsys.readouterr().err
+    assert err == "formopt: interrupted\n"
