@@ -406,10 +406,16 @@ def test_killed_run_leaves_old_new_or_visibly_incomplete(work, sig):
         state = _consistent(out)
         states.append((delay, p.returncode, state))
         assert state in ("complete", "incomplete")
+        now = _tree(out)
         if state == "complete" and p.returncode != 0:
-            # killed before its commit: the old result, untouched
-            assert {k: v for k, v in _tree(out).items() if not k.startswith(".")} == \
+            # Killed before its commit: the old result, untouched. Killed after it (the
+            # manifest moved last, the process not yet exited): the new result, which
+            # _consistent has checked file by file against the new manifest.
+            committed = now.get(".formopt-manifest.json") != old.get(".formopt-manifest.json")
+            assert committed or {k: v for k, v in now.items() if not k.startswith(".")} == \
                 {k: v for k, v in old.items() if not k.startswith(".")}
+        if state == "complete":
+            old = now
     assert any(code != 0 for _, code, _ in states), states  # some kill hit a running run
     # Staging folders of killed runs are removed by the next run.
     last = _formopt("run", "s.toml", "--out", str(out), cwd=work, stdout=subprocess.DEVNULL)
