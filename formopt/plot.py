@@ -16,12 +16,39 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
-from formopt.exceptions import FormationError, FormoptError, MapError
+from formopt._plot_base import (
+    FLO_RGB,
+    FREE_RGB,
+    OCCUPIED_RGB,
+    UNKNOWN_RGB,
+    UNSEEN_RGB,
+    _circle_steps,
+    _colour,
+    _draw_contours,
+    _draw_map,
+    _draw_robots,
+    _draw_unseen,
+    _grid_mask,
+    _legend,
+    _map_figsize,
+    _mark_goal,
+    _names,
+    _new_axes,
+    _nf_handle,
+    _per_robot,
+    _region_handle,
+    _set_title,
+    _style_map_axes,
+    _trajectories,
+    map_image,
+    new_figure,
+    view_extent,
+)
+from formopt.exceptions import FormationError, FormoptError
 from formopt.grid import OccupancyGrid
 
 __all__ = [
@@ -35,170 +62,18 @@ __all__ = [
     "plot_values",
     "plot_compare",
     "animate_run",
+    "animation_suffix",
+    "view_extent",
     "deviations_from_positions",
     "save",
     "map_image",
     "new_figure",
+    "FREE_RGB",
+    "UNKNOWN_RGB",
+    "FLO_RGB",
+    "OCCUPIED_RGB",
+    "UNSEEN_RGB",
 ]
-
-FREE_RGB = (1.0, 1.0, 1.0)
-UNKNOWN_RGB = (0.78, 0.78, 0.78)
-FLO_RGB = (0.98, 0.74, 0.66)
-OCCUPIED_RGB = (0.12, 0.12, 0.12)
-_ROBOT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple",
-                  "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
-
-
-# --- small helpers -------------------------------------------------------------------
-def _new_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
-    if ax is not None:
-        return ax.figure, ax  # type: ignore[return-value]
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.add_subplot()
-
-
-def new_figure(nrows: int = 1, ncols: int = 1, *,
-               figsize: tuple[float, float] | None = None) -> tuple[Figure, np.ndarray]:
-    """An Agg figure with a grid of axes (array of shape ``(nrows, ncols)``) to draw into."""
-    fig = Figure(figsize=figsize or (6.0 * ncols, 4.0 * nrows), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = np.asarray(fig.subplots(nrows, ncols, squeeze=False))
-    return fig, axes
-
-
-def _map_figsize(grid: OccupancyGrid) -> tuple[float, float]:
-    x0, x1, y0, y1 = grid.extent
-    ratio = (y1 - y0) / (x1 - x0)
-    width = 9.0
-    return (width, float(np.clip(width * ratio + 0.8, 3.0, 10.0)))
-
-
-def _colour(i: int) -> str:
-    return _ROBOT_COLOURS[i % len(_ROBOT_COLOURS)]
-
-
-def _grid_mask(arr: np.ndarray | None, grid: OccupancyGrid, what: str) -> np.ndarray | None:
-    if arr is None:
-        return None
-    mask = np.asarray(arr)
-    if mask.shape != grid.shape:
-        raise MapError(f"{what}: expected an array of the map's shape {grid.shape}, "
-                       f"got {mask.shape}")
-    return mask.astype(bool)
-
-
-def _grid_values(arr: np.ndarray, grid: OccupancyGrid, what: str) -> np.ndarray:
-    values = np.asarray(arr, dtype=float)
-    if values.shape != grid.shape:
-        raise MapError(f"{what}: expected an array of the map's shape {grid.shape}, "
-                       f"got {values.shape}")
-    return values
-
-
-def _trajectories(positions: np.ndarray) -> np.ndarray:
-    pos = np.asarray(positions, dtype=float)
-    if pos.ndim == 2 and pos.shape[1] == 2:
-        pos = pos[:, None, :]
-    if pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[0] < 1:
-        raise FormoptError(f"positions: expected an array (steps, n, 2), got shape {pos.shape}")
-    return pos
-
-
-def _per_robot(values: float | Sequence[float] | np.ndarray, n: int, what: str) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    if arr.ndim == 0:
-        return np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise FormationError(f"{what}: expected one value per robot ({n}), got shape {arr.shape}")
-    return arr
-
-
-def _names(names: Sequence[str] | None, n: int) -> tuple[str, ...]:
-    if names is None:
-        return tuple(f"robot {i}" for i in range(n))
-    out = tuple(str(s) for s in names)
-    if len(out) != n:
-        raise FormationError(f"names: expected {n} names, got {len(out)}")
-    return out
-
-
-def _style_map_axes(ax: Axes, grid: OccupancyGrid, title: str | None) -> None:
-    x0, x1, y0, y1 = grid.extent
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    if title:
-        ax.set_title(title)
-
-
-def map_image(grid: OccupancyGrid, flo_blocked: np.ndarray | None = None) -> np.ndarray:
-    """RGB image (rows, cols, 3) of the map: free, unknown, FLO, occupied (row 0 = bottom)."""
-    img = np.empty((*grid.shape, 3))
-    img[...] = FREE_RGB
-    flo = _grid_mask(flo_blocked, grid, "flo_blocked")
-    if flo is not None:
-        img[flo] = FLO_RGB
-    img[grid.unknown] = UNKNOWN_RGB
-    img[grid.occupied] = OCCUPIED_RGB
-    return img
-
-
-def _draw_map(ax: Axes, grid: OccupancyGrid, flo_blocked: np.ndarray | None) -> list[Patch]:
-    """Draw the map image; return the legend handles of what it shows."""
-    ax.imshow(map_image(grid, flo_blocked), origin="lower", extent=grid.extent,
-              interpolation="nearest", zorder=0)
-    handles = [Patch(facecolor=OCCUPIED_RGB, label="obstacle (O)")]
-    if flo_blocked is not None:
-        handles.append(Patch(facecolor=FLO_RGB, edgecolor="0.6", label="FLO"))
-    if grid.unknown.any():
-        handles.append(Patch(facecolor=UNKNOWN_RGB, label="unknown"))
-    return handles
-
-
-def _legend(ax: Axes, map_handles: Sequence) -> None:
-    handles = list(map_handles)
-    lines, _ = ax.get_legend_handles_labels()
-    handles.extend(lines)
-    if handles:
-        ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
-
-
-def _mark_goal(ax: Axes, goal: Sequence[float] | None) -> None:
-    if goal is not None:
-        ax.plot([goal[0]], [goal[1]], marker="*", ms=14, color="gold", mec="k",
-                ls="none", label="goal", zorder=6)
-
-
-def _draw_contours(ax: Axes, grid: OccupancyGrid, nf_values: np.ndarray,
-                   levels: int | Sequence[float], colorbar: bool):
-    values = _grid_values(nf_values, grid, "nf_values")
-    finite = np.isfinite(values)
-    if finite.sum() < 4:
-        return None
-    lo, hi = float(values[finite].min()), float(values[finite].max())
-    if isinstance(levels, int | np.integer):
-        if not hi > lo:
-            return None
-        lv = np.linspace(lo, hi, int(levels) + 1)[1:]
-    else:
-        lv = np.asarray(levels, dtype=float)
-        lv = lv[(lv > lo) & (lv <= hi)]
-        if lv.size == 0:
-            return None
-    x0, y0 = grid.origin_xy
-    h = grid.resolution_m
-    xc = x0 + (np.arange(grid.cols) + 0.5) * h
-    yc = y0 + (np.arange(grid.rows) + 0.5) * h
-    masked = np.ma.masked_invalid(values)
-    cs = ax.contour(xc, yc, masked, levels=np.unique(lv), cmap="viridis",
-                    linewidths=0.8, zorder=2)
-    if colorbar:
-        ax.figure.colorbar(cs, ax=ax, label="navigation function [m]", shrink=0.8)
-    return cs
-
 
 # --- maps ----------------------------------------------------------------------------
 def plot_map(grid: OccupancyGrid, ax: Axes | None = None, *, title: str | None = "obstacle set O",
@@ -217,12 +92,13 @@ def plot_flo(grid: OccupancyGrid, flo_blocked: np.ndarray, ax: Axes | None = Non
 def _plot_grid(grid: OccupancyGrid, flo: np.ndarray | None, ax: Axes | None,
                title: str | None, start: Sequence[float] | None,
                goal: Sequence[float] | None) -> Figure:
-    fig, ax = _new_axes(ax, _map_figsize(grid))
+    view = view_extent(grid, start, goal)
+    fig, ax = _new_axes(ax, _map_figsize(view))
     handles = _draw_map(ax, grid, flo)
     if start is not None:
         ax.plot([start[0]], [start[1]], "o", color="tab:red", ms=7, label="leader start")
     _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, title)
+    _style_map_axes(ax, view, title)
     _legend(ax, handles)
     return fig
 
@@ -232,11 +108,13 @@ def plot_navfn(grid: OccupancyGrid, nf_values: np.ndarray, ax: Axes | None = Non
                goal: Sequence[float] | None = None, colorbar: bool = True,
                title: str | None = "navigation function level curves") -> Figure:
     """Level curves of a navigation function in metres; ``inf`` (unreachable) is masked."""
-    fig, ax = _new_axes(ax, _map_figsize(grid))
+    view = view_extent(grid, goal)
+    fig, ax = _new_axes(ax, _map_figsize(view))
     handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
-    _draw_contours(ax, grid, nf_values, levels, colorbar)
+    if _draw_contours(ax, grid, nf_values, levels, colorbar) is not None:
+        handles.append(_nf_handle())
     _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, title)
+    _style_map_axes(ax, view, title)
     _legend(ax, handles)
     return fig
 
@@ -244,16 +122,24 @@ def plot_navfn(grid: OccupancyGrid, nf_values: np.ndarray, ax: Axes | None = Non
 def plot_flo_nf_path(grid: OccupancyGrid, flo_blocked: np.ndarray, nf_values: np.ndarray,
                      leader_path: np.ndarray, ax: Axes | None = None, *,
                      levels: int | Sequence[float] = 25, goal: Sequence[float] | None = None,
+                     known: np.ndarray | None = None,
                      title: str | None = "FLO, navigation function and leader path") -> Figure:
-    """Paper Fig. 8: the FLO, the NF level curves and the leader's trajectory."""
-    fig, ax = _new_axes(ax, _map_figsize(grid))
-    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
-    _draw_contours(ax, grid, nf_values, levels, colorbar=True)
+    """Paper Fig. 8: the FLO, the NF level curves and the leader's trajectory.
+
+    ``known`` (a sensing run's revealed-cell mask) tints the cells never seen.
+    """
     path = _trajectories(leader_path)[:, 0, :]
+    view = view_extent(grid, path, goal)
+    fig, ax = _new_axes(ax, _map_figsize(view))
+    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles += _draw_unseen(ax, grid, known)
+    if _draw_contours(ax, grid, nf_values, levels, colorbar=True) is not None:
+        handles.append(_nf_handle())
     ax.plot(path[:, 0], path[:, 1], color="tab:red", lw=2.0, label="leader", zorder=5)
-    ax.plot(path[:1, 0], path[:1, 1], "o", color="tab:red", ms=6, zorder=5)
+    ax.plot(path[:1, 0], path[:1, 1], "o", color="tab:red", ms=6, zorder=5,
+            label="leader start")
     _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, title)
+    _style_map_axes(ax, view, title)
     _legend(ax, handles)
     return fig
 
@@ -267,6 +153,10 @@ def plot_regions(offsets: np.ndarray, radii: Sequence[float] | np.ndarray,
                  ) -> Figure:
     """The perfect formation with its uncertainty regions (paper Fig. 2, and Fig. 5).
 
+    Every mark has a legend entry: black disc = body, dashed circle = certified UR
+    radius, shaded disc = UR + body (what the FLO keeps off obstacles), grey squares =
+    the cells that disc touches, arrows = tree edges. Labels sit outside the discs.
+
     Parameters
     ----------
     offsets : array (n, 2)
@@ -275,10 +165,16 @@ def plot_regions(offsets: np.ndarray, radii: Sequence[float] | np.ndarray,
         Certified UR radius of each robot (body not included), m.
     body_radius : float or array (n,)
         Body radius of each robot, m; the shaded disc is ``radius + body``.
+    ax : Axes, optional
+        Draw here instead of a new figure.
+    names : sequence of str, optional
+        Robot names for the labels.
     parents : sequence of int or None, optional
         Parent index of each robot; draws the tree edges ``d_ij``.
     cell_m : float, optional
         Also draw the region discretised on cells of this size (paper Fig. 5).
+    title : str, optional
+        Axes title.
     """
     d = np.asarray(offsets, dtype=float)
     if d.ndim != 2 or d.shape[1] != 2:
@@ -291,6 +187,12 @@ def plot_regions(offsets: np.ndarray, radii: Sequence[float] | np.ndarray,
     label = _names(names, n)
     fig, ax = _new_axes(ax, (6.5, 5.0))
     reach = r + body
+    handles: list = [
+        Line2D([], [], marker="o", ms=8, color="k", ls="none", label="body"),
+        Line2D([], [], color="0.3", ls="--", lw=0.9, label="certified UR radius"),
+        Patch(facecolor="0.5", alpha=0.3, edgecolor="0.3",
+              label="UR + body (kept off obstacles)"),
+    ]
     if cell_m is not None:
         if not cell_m > 0:
             raise FormoptError(f"cell_m: expected a positive cell size, got {cell_m!r}")
@@ -306,31 +208,52 @@ def plot_regions(offsets: np.ndarray, radii: Sequence[float] | np.ndarray,
         ax.imshow(np.where(cells, 1.0, np.nan), origin="lower", cmap="Greys", vmin=0, vmax=2.5,
                   extent=(xs[0], xs[-1] + cell_m, ys[0], ys[-1] + cell_m),
                   interpolation="nearest", zorder=0)
+        handles.append(Patch(facecolor=(0.7, 0.7, 0.7),
+                             label=f"cells it touches ({cell_m:g} m grid, Fig. 5)"))
     if parents is not None:
         if len(parents) != n:
             raise FormationError(f"parents: expected {n} entries, got {len(parents)}")
         for i, p in enumerate(parents):
             if p is not None:
-                ax.annotate("", xy=d[i], xytext=d[p],
-                            arrowprops={"arrowstyle": "->", "color": "0.35", "lw": 1.0})
+                # From body edge to body edge, so the arrowhead is not under a disc.
+                gap = d[i] - d[p]
+                u = gap / max(float(np.hypot(*gap)), 1e-12)
+                ax.annotate("", xy=d[i] - u * body[i], xytext=d[p] + u * body[p],
+                            arrowprops={"arrowstyle": "->", "color": "0.35", "lw": 1.0,
+                                        "shrinkA": 0, "shrinkB": 0})
+        handles.append(Line2D([], [], color="0.35", lw=1.0, marker=">", ms=5,
+                              label="tree edge (parent → robot)"))
+    centre = d.mean(axis=0)
+    span = float(np.ptp(d, axis=0).max()) if n > 1 else 1.0
     for i in range(n):
         c = _colour(i)
         ax.add_patch(Circle(d[i], reach[i], facecolor=c, alpha=0.22, edgecolor=c, lw=1.2,
                             zorder=1))
         if r[i] > 0:
-            ax.add_patch(Circle(d[i], r[i], fill=False, edgecolor=c, ls="--", lw=0.9, zorder=2))
+            # Above the body: a radius smaller than the body would vanish under it.
+            ax.add_patch(Circle(d[i], r[i], fill=False, edgecolor=c, ls="--", lw=1.2, zorder=4))
         ax.add_patch(Circle(d[i], max(body[i], 1e-3), facecolor="k", zorder=3))
-        ax.annotate(f"{label[i]}\nUR {r[i]:.3g} m", d[i], xytext=(6, 6),
-                    textcoords="offset points", fontsize="small")
-    pad = float(reach.max()) + 0.3
+        # Outside the shaded disc, away from the formation's centre: never under a body.
+        away = d[i] - centre
+        norm = float(np.hypot(*away))
+        u = away / norm if norm > 1e-9 else np.array([0.0, 1.0])
+        at = d[i] + u * (reach[i] + 0.04 * span + 0.02)
+        text = f"{label[i]}\nUR {r[i]:.3g} m" if r[i] > 0 else f"{label[i]} (reference)"
+        ax.annotate(text, at, ha="left" if u[0] >= -0.3 else "right",
+                    va="bottom" if u[1] >= -0.3 else "top", fontsize="small", zorder=6,
+                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none",
+                          "alpha": 0.8})
+    pad = float(reach.max()) + 0.25 * span + 0.3
     ax.set_xlim(d[:, 0].min() - pad, d[:, 0].max() + pad)
     ax.set_ylim(d[:, 1].min() - pad, d[:, 1].max() + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("x relative to the leader [m]")
     ax.set_ylabel("y relative to the leader [m]")
     ax.grid(True, lw=0.3)
-    if title:
-        ax.set_title(title)
+    # Below the axes: inside, it would cover discs or labels.
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=2,
+              fontsize="x-small", framealpha=0.85)
+    _set_title(ax, title)
     return fig
 
 
@@ -349,45 +272,12 @@ def deviations_from_positions(positions: np.ndarray, offsets: np.ndarray,
 
 
 # --- runs ----------------------------------------------------------------------------
-def _circle_steps(leader: np.ndarray, t: np.ndarray | None, every_s: float | None,
-                  count: int) -> np.ndarray:
-    """Steps at which to draw the regions: every ``every_s`` seconds, else evenly spaced
-    along the leader's path (so a slow approach does not pile circles up)."""
-    steps = leader.shape[0]
-    if every_s is not None and t is not None and every_s > 0:
-        marks = np.arange(float(t[0]), float(t[-1]) + 1e-12, every_s)
-        return np.unique(np.clip(np.searchsorted(t, marks), 0, steps - 1))
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(leader, axis=0), axis=1))))
-    if not arc[-1] > 0:
-        return np.unique(np.linspace(0, steps - 1, max(count, 2)).round().astype(int))
-    marks = np.linspace(0.0, arc[-1], max(count, 2))
-    return np.unique(np.clip(np.searchsorted(arc, marks), 0, steps - 1))
-
-
-def _draw_robots(ax: Axes, pos: np.ndarray, names: tuple[str, ...], reach: np.ndarray,
-                 offsets: np.ndarray | None, leader_index: int, marks: np.ndarray,
-                 upto: int | None = None) -> list:
-    artists = []
-    end = pos.shape[0] if upto is None else upto + 1
-    for i in range(pos.shape[1]):
-        c = _colour(i)
-        (line,) = ax.plot(pos[:end, i, 0], pos[:end, i, 1], color=c, lw=1.6, label=names[i],
-                          zorder=4)
-        artists.append(line)
-        for k in marks[marks < end]:
-            centre = pos[k, i] if offsets is None else pos[k, leader_index] + offsets[i]
-            patch = Circle(centre, reach[i], fill=False, edgecolor=c, lw=0.9, zorder=3)
-            ax.add_patch(patch)
-            artists.append(patch)
-    return artists
-
-
 def plot_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.ndarray,
              names: Sequence[str] | None, radii: Sequence[float] | np.ndarray,
              body_radius: float | Sequence[float] | np.ndarray, ax: Axes | None = None, *,
              t: np.ndarray | None = None, every_s: float | None = None, circles: int = 12,
              offsets: np.ndarray | None = None, leader_index: int = 0,
-             goal: Sequence[float] | None = None,
+             goal: Sequence[float] | None = None, known: np.ndarray | None = None,
              title: str | None = "trajectories with the certified regions") -> Figure:
     """Paper Fig. 7: trajectories of all robots, circles showing the UR sizes at intervals.
 
@@ -395,6 +285,8 @@ def plot_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.
     perfect-formation position ``r_leader + D_i`` when ``offsets`` is given (where the
     certificate puts them), otherwise at the robot itself. ``every_s`` (with ``t``)
     spaces them in time, else ``circles`` are spread evenly along the leader's path.
+    ``known`` (a sensing run's revealed-cell mask, grid-shaped) tints the cells the
+    sensors never saw. The view is cropped to the known map and the trajectories.
     """
     pos = _trajectories(positions)
     steps, n, _ = pos.shape
@@ -402,12 +294,17 @@ def plot_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.
     reach = _per_robot(radii, n, "radii") + _per_robot(body_radius, n, "body_radius")
     d = None if offsets is None else np.asarray(offsets, dtype=float).reshape(n, 2)
     tt = None if t is None else np.asarray(t, dtype=float)
-    fig, ax = _new_axes(ax, _map_figsize(grid))
+    view = view_extent(grid, pos, goal)
+    fig, ax = _new_axes(ax, _map_figsize(view))
     handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+    handles += _draw_unseen(ax, grid, known)
     marks = _circle_steps(pos[:, leader_index], tt, every_s, circles)
     _draw_robots(ax, pos, label, reach, d, leader_index, marks)
+    ax.plot(pos[0, :, 0], pos[0, :, 1], "s", color="0.2", ms=4, ls="none", zorder=5,
+            label="start")
+    handles.append(_region_handle(d))
     _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, title)
+    _style_map_axes(ax, view, title)
     _legend(ax, handles)
     return fig
 
@@ -424,19 +321,25 @@ def plot_compare(grid: OccupancyGrid, flo_blocked: np.ndarray | None,
     """
     if not paths_by_planner:
         raise FormoptError("paths_by_planner: expected at least one planner, got none")
-    fig, ax = _new_axes(ax, _map_figsize(grid))
+    paths = {name: _trajectories(p)[:, 0, :] for name, p in paths_by_planner.items()}
+    view = view_extent(grid, *paths.values(), goal)
+    fig, ax = _new_axes(ax, _map_figsize(view))
     handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
-    if nf_values is not None:
-        _draw_contours(ax, grid, nf_values, levels, colorbar=False)
+    if nf_values is not None and _draw_contours(ax, grid, nf_values, levels,
+                                                colorbar=False) is not None:
+        handles.append(_nf_handle())
     styles = ("-", "--", "-.", ":")
-    for k, (name, path) in enumerate(paths_by_planner.items()):
-        p = _trajectories(path)[:, 0, :]
+    for k, (name, p) in enumerate(paths.items()):
         ax.plot(p[:, 0], p[:, 1], ls=styles[k % len(styles)], color=_colour(k + 1), lw=2.0,
-                label=str(name), zorder=5)
+                label=str(name), zorder=5 + k)
     _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, title)
+    _style_map_axes(ax, view, title)
     _legend(ax, handles)
     return fig
+
+
+_STYLES = ("-", "--", "-.", ":")
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
 
 def plot_deviation(t: np.ndarray, deviations: np.ndarray, radii: Sequence[float] | np.ndarray,
@@ -444,7 +347,10 @@ def plot_deviation(t: np.ndarray, deviations: np.ndarray, radii: Sequence[float]
                    title: str | None = "deviation from the perfect formation") -> Figure:
     """Each follower's deviation against its certified radius (dashed) over time.
 
-    Robots with radius 0 and no deviation (the leader) are left out.
+    Robots with radius 0 and no deviation (the leader) are left out. Each robot has
+    its own colour, line style and marker, drawn in order with slight transparency, so
+    curves that coincide (symmetric followers) stay visible: the legend says which.
+    Equal radii share one horizontal line.
     """
     tt = np.asarray(t, dtype=float)
     dev = np.asarray(deviations, dtype=float)
@@ -456,62 +362,116 @@ def plot_deviation(t: np.ndarray, deviations: np.ndarray, radii: Sequence[float]
     r = _per_robot(radii, n, "radii")
     label = _names(names, n)
     fig, ax = _new_axes(ax, (8.0, 4.0))
-    shown = 0
-    for i in range(n):
-        if r[i] == 0 and not np.nanmax(np.abs(dev[:, i]), initial=0.0) > 0:
-            continue
+    shown = [i for i in range(n)
+             if not (r[i] == 0 and not np.nanmax(np.abs(dev[:, i]), initial=0.0) > 0)]
+    scale = max(float(np.nanmax(np.abs(dev), initial=0.0)), 1e-12)
+    every = max(1, tt.size // 12)
+    for k, i in enumerate(shown):
         c = _colour(i)
-        ax.plot(tt, dev[:, i], color=c, lw=1.4, label=f"{label[i]} deviation")
-        ax.axhline(r[i], color=c, ls="--", lw=1.0, label=f"{label[i]} certified {r[i]:.3g} m")
+        # Within half a percent of the axis the curves look like one: say so.
+        same = [label[j] for j in shown[:k] if np.allclose(dev[:, i], dev[:, j], rtol=0,
+                                                             atol=5e-3 * scale)]
+        extra = f" (on top of {', '.join(same)})" if same else ""
+        ax.plot(tt, dev[:, i], color=c, lw=1.6 if not same else 1.3, alpha=0.85,
+                ls=_STYLES[k % len(_STYLES)], marker=_MARKERS[k % len(_MARKERS)], ms=5,
+                markevery=(k * every // max(len(shown), 1), every), zorder=3 + k,
+                label=f"{label[i]} deviation{extra}")
         over = dev[:, i] > r[i]
         if over.any():
-            ax.plot(tt[over], dev[over, i], "x", color="k", ms=4,
+            ax.plot(tt[over], dev[over, i], "x", color="k", ms=4, zorder=20,
                     label=f"{label[i]} outside its region")
-        shown += 1
+    for value in sorted({float(r[i]) for i in shown}):
+        who = [label[i] for i in shown if float(r[i]) == value]
+        c = _colour(shown[[float(r[i]) for i in shown].index(value)]) if len(who) == 1 else "k"
+        ax.axhline(value, color=c, ls="--", lw=1.0, zorder=2,
+                   label=f"certified radius {value:.3g} m ({', '.join(who)})")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("‖r_i − r_leader − D_i‖ [m]")
     ax.set_ylim(bottom=0.0)
     ax.grid(True, lw=0.3)
     if shown:
-        ax.legend(fontsize="small", ncols=2)
-    if title:
-        ax.set_title(title)
+        ax.legend(fontsize="small", ncols=2, loc="best", framealpha=0.85)
+    _set_title(ax, title)
     return fig
 
 
 def plot_values(t: np.ndarray | Mapping[str, np.ndarray],
                 values_by_planner: Mapping[str, np.ndarray], ax: Axes | None = None, *,
                 ylabel: str = "V = ½‖ṙ‖² + (kp/2)·NF", xlabel: str = "t [s]",
+                updates: np.ndarray | Sequence[float] | None = None, mark_rises: bool = False,
                 title: str | None = "control Lyapunov function along the run") -> Figure:
-    """V over time (or steps) for one or several planners; ``t`` may be per planner."""
+    """V over time (or steps) for one or several planners; ``t`` may be per planner.
+
+    ``updates`` (times at which the robots' map changed) are drawn as ticks along the
+    bottom. ``mark_rises`` marks every step where a series increased: in a sensing run
+    the CLF can only rise when a map update changed the navigation function (between
+    updates the planner keeps ``V̇ ≤ 0``), which explains the jumps.
+    """
     if not values_by_planner:
         raise FormoptError("values_by_planner: expected at least one planner, got none")
     fig, ax = _new_axes(ax, (8.0, 4.0))
+    rise_label = "V rose: a map update changed the NF"
     for k, (name, values) in enumerate(values_by_planner.items()):
         v = np.asarray(values, dtype=float).ravel()
         tt = np.asarray(t[name] if isinstance(t, Mapping) else t, dtype=float).ravel()
         if tt.shape != v.shape:
             raise FormoptError(f"values of {name!r}: expected {tt.size} values (one per time), "
                                f"got {v.size}")
-        ax.plot(tt, v, color=_colour(k + 1), lw=1.4, label=str(name))
+        ax.plot(tt, v, color=_colour(k + 1), lw=1.4, label=str(name), zorder=3 + k)
+        if mark_rises and v.size > 1:
+            # Rounding noise is far below this; a real rise is an NF change.
+            up = np.flatnonzero(np.diff(v) > 1e-9 * max(1.0, float(np.nanmax(np.abs(v)))))
+            if up.size:
+                ax.plot(tt[up + 1], v[up + 1], "^", color=_colour(k + 1), mec="k", ms=6,
+                        ls="none", zorder=10, label=rise_label)
+                rise_label = "_" + rise_label  # one legend entry for all series
+    if updates is not None and np.size(updates):
+        ax.plot(np.asarray(updates, dtype=float), np.zeros(np.size(updates)), "|", ms=10,
+                color="0.3", transform=ax.get_xaxis_transform(), clip_on=False,
+                label="map updates")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(True, lw=0.3)
     ax.legend(fontsize="small")
-    if title:
-        ax.set_title(title)
+    _set_title(ax, title)
     return fig
 
 
 # --- animation and files -------------------------------------------------------------
+def animation_suffix() -> str:
+    """``".mp4"`` when matplotlib finds ffmpeg, else ``".gif"``: what :func:`animate_run`
+    writes with ``fmt="auto"`` (callers check that file name before writing)."""
+    from matplotlib.animation import FFMpegWriter
+
+    return ".mp4" if FFMpegWriter.isAvailable() else ".gif"
+
+
 def animate_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: np.ndarray,
                 names: Sequence[str] | None, radii: Sequence[float] | np.ndarray,
                 body_radius: float | Sequence[float] | np.ndarray, path: str | Path, *,
                 t: np.ndarray | None = None, offsets: np.ndarray | None = None,
                 leader_index: int = 0, goal: Sequence[float] | None = None,
-                fps: int = 10, max_frames: int = 120, dpi: int = 70) -> Path:
-    """Write an animated GIF of a run (Pillow writer): trails and the regions now."""
-    from matplotlib.animation import PillowWriter
+                headings: np.ndarray | None = None, fmt: str = "auto",
+                fps: int = 10, max_frames: int = 120, dpi: int = 100) -> Path:
+    """Write an animation of a run: trails, the regions now and (unicycles) headings.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file. With ``fmt="auto"`` its suffix is replaced by
+        :func:`animation_suffix` (MP4 when ffmpeg is present, GIF otherwise).
+    headings : array (steps, n), optional
+        Unicycle headings, rad; drawn as an arrow at each robot.
+    fmt : {"auto", "gif", "mp4"}
+        ``gif`` uses Pillow (always available), ``mp4`` needs ffmpeg.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    import matplotlib
+    from matplotlib.animation import FFMpegWriter, PillowWriter
 
     pos = _trajectories(positions)
     steps, n, _ = pos.shape
@@ -521,25 +481,42 @@ def animate_run(grid: OccupancyGrid, flo_blocked: np.ndarray | None, positions: 
     if max_frames < 1 or fps < 1:
         raise FormoptError(f"animate_run: expected fps and max_frames >= 1, got {fps}, "
                            f"{max_frames}")
-    frames = np.unique(np.linspace(0, steps - 1, min(steps, max_frames)).round().astype(int))
+    if fmt not in ("auto", "gif", "mp4"):
+        raise FormoptError(f"animate_run: fmt must be 'auto', 'gif' or 'mp4', got {fmt!r}")
+    head = None
+    if headings is not None:
+        head = np.asarray(headings, dtype=float)
+        if head.shape != (steps, n):
+            raise FormoptError(f"headings: expected shape ({steps}, {n}), got {head.shape}")
     out = Path(path)
-    fig, ax = _new_axes(None, _map_figsize(grid))
-    handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
-    _mark_goal(ax, goal)
-    _style_map_axes(ax, grid, None)
-    # Static proxies: the robots' own lines are redrawn (and removed) every frame.
-    _legend(ax, [*handles, *(Line2D([], [], color=_colour(i), lw=1.6, label=label[i])
-                             for i in range(n))])
-    writer = PillowWriter(fps=fps)
-    with writer.saving(fig, str(out), dpi):
-        artists: list = []
-        for k in frames:
-            for a in artists:
-                a.remove()
-            artists = _draw_robots(ax, pos, label, reach, d, leader_index,
-                                   np.array([k]), upto=int(k))
-            ax.set_title(f"t = {t[k]:.1f} s" if t is not None else f"step {k}")
-            writer.grab_frame()
+    if fmt == "auto":
+        out = out.with_suffix(animation_suffix())
+    elif out.suffix.lower() != f".{fmt}":
+        out = out.with_suffix(f".{fmt}")
+    frames = np.unique(np.linspace(0, steps - 1, min(steps, max_frames)).round().astype(int))
+    view = view_extent(grid, pos, goal)
+    arrow = max(float(reach.max()) * 1.5, 0.03 * max(view[1] - view[0], view[3] - view[2]))
+    # Sized for a screen or a slide: 8 in at 100 dpi, fonts a step larger than figures.
+    with matplotlib.rc_context({"font.size": 13, "legend.fontsize": 11}):
+        fig, ax = _new_axes(None, _map_figsize(view, width=8.0))
+        handles = _draw_map(ax, grid, _grid_mask(flo_blocked, grid, "flo_blocked"))
+        _mark_goal(ax, goal)
+        _style_map_axes(ax, view, None)
+        # Static proxies: the robots' own lines are redrawn (and removed) every frame.
+        _legend(ax, [*handles, *(Line2D([], [], color=_colour(i), lw=1.6, label=label[i])
+                                 for i in range(n)), _region_handle(d)])
+        writer = (FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
+                  if out.suffix.lower() == ".mp4" else PillowWriter(fps=fps))
+        with writer.saving(fig, str(out), dpi):
+            artists: list = []
+            for k in frames:
+                for a in artists:
+                    a.remove()
+                artists = _draw_robots(ax, pos, label, reach, d, leader_index,
+                                       np.array([k]), upto=int(k), headings=head,
+                                       arrow_m=arrow)
+                ax.set_title(f"t = {t[k]:.1f} s" if t is not None else f"step {k}")
+                writer.grab_frame()
     return out
 
 

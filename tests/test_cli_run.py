@@ -68,11 +68,17 @@ def test_run_planner_override_and_text_output(trap, capsys):
 
 
 @pytest.mark.slow
-def test_run_animate_writes_a_gif(trap, tmp_path, capsys):
+def test_run_animate_writes_mp4_with_ffmpeg_else_gif(trap, tmp_path, capsys):
+    from formopt.plot import animation_suffix
+
     _edit(trap, "duration_s = 20.0", "duration_s = 2.0")
     out = tmp_path / "anim"
     assert main(["run", str(trap), "--out", str(out), "--animate"]) == 0
-    assert (out / "run.gif").read_bytes()[:3] == b"GIF"
+    data = (out / f"run{animation_suffix()}").read_bytes()
+    assert data[4:8] == b"ftyp" if animation_suffix() == ".mp4" else data[:3] == b"GIF"
+    # An animation of the user's is not overwritten without --force.
+    (out / f"run{animation_suffix()}").write_bytes(b"mine")
+    assert main(["run", str(trap), "--out", str(out), "--animate"]) == 2
 
 
 @pytest.mark.parametrize(

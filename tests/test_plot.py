@@ -292,7 +292,8 @@ def test_save_writes_png(tmp_path, grid: OccupancyGrid) -> None:
 def test_animate_run_gif_frames(tmp_path, grid: OccupancyGrid, flo: np.ndarray) -> None:
     t, pos = _run(40)
     out = plot.animate_run(grid, flo, pos, NAMES, RADII, 0.1, tmp_path / "run.gif", t=t,
-                           offsets=OFFSETS, max_frames=8, fps=5)
+                           offsets=OFFSETS, max_frames=8, fps=5, fmt="gif")
+    assert out == tmp_path / "run.gif"
     with Image.open(out) as im:
         assert im.format == "GIF"
         assert im.n_frames == 8
@@ -306,3 +307,123 @@ def test_no_pyplot_state_left_behind(grid: OccupancyGrid) -> None:
     before = plt.get_fignums()
     plot.plot_map(grid)
     assert plt.get_fignums() == before
+
+
+def test_animation_is_mp4_with_ffmpeg_and_gif_without(tmp_path, grid: OccupancyGrid,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    from matplotlib.animation import FFMpegWriter
+
+    t, pos = _run(20)
+    heads = np.zeros(pos.shape[:2])
+    if FFMpegWriter.isAvailable():
+        out = plot.animate_run(grid, None, pos, NAMES, RADII, 0.1, tmp_path / "run.gif", t=t,
+                               headings=heads, max_frames=5)
+        assert out.suffix == ".mp4" and out.read_bytes()[4:8] == b"ftyp"
+    monkeypatch.setattr(FFMpegWriter, "isAvailable", classmethod(lambda cls: False))
+    assert plot.animation_suffix() == ".gif"
+    out = plot.animate_run(grid, None, pos, NAMES, RADII, 0.1, tmp_path / "b.mp4", t=t,
+                           headings=heads, max_frames=5)
+    assert out == tmp_path / "b.gif"
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == 5
+    with pytest.raises(FormoptError, match="headings"):
+        plot.animate_run(grid, None, pos, NAMES, RADII, 0.1, tmp_path / "c.gif",
+                         headings=heads[:, :2])
+
+
+def test_headings_drawn_as_arrows_along_theta() -> None:
+    from formopt._plot_base import _draw_robots
+
+    fig, axes = plot.new_figure()
+    ax = axes[0, 0]
+    _, pos = _run(10)
+    theta = np.tile([0.0, np.pi / 2, -np.pi / 4], (10, 1))
+    artists = _draw_robots(ax, pos, NAMES, np.full(3, 0.2), None, 0, np.array([9]),
+                           headings=theta, arrow_m=0.5)
+    arrows = [a for a in artists if hasattr(a, "xyann")]
+    assert len(arrows) == 3
+    for i, a in enumerate(arrows):
+        d = np.subtract(a.xy, a.xyann)
+        np.testing.assert_allclose(d, 0.5 * np.array([np.cos(theta[9, i]), np.sin(theta[9, i])]),
+                                   atol=1e-12)
+
+
+def test_view_extent_crops_to_known_cells_and_points() -> None:
+    occ = np.zeros((100, 100), dtype=bool)
+    unknown = np.ones_like(occ)
+    unknown[40:60, 30:50] = False         # known: x in [3, 5), y in [4, 6) at 0.1 m cells
+    g = OccupancyGrid(occ, 0.1, (0.0, 0.0), unknown)
+    x0, x1, y0, y1 = plot.view_extent(g, margin_m=0.0)
+    assert (x0, x1, y0, y1) == pytest.approx((3.0, 5.0, 4.0, 6.0))
+    x0, x1, y0, y1 = plot.view_extent(g, np.array([[7.0, 5.0]]), margin_m=0.5)
+    assert (x0, x1, y0, y1) == pytest.approx((2.5, 7.5, 3.5, 6.5))
+    fig = plot.plot_map(g)
+    assert fig.axes[0].get_xlim() == pytest.approx((2.8, 5.2))   # pad: two cells
+    # A mostly known map keeps its full frame.
+    mostly = OccupancyGrid(occ, 0.1, (0.0, 0.0), np.zeros_like(occ))
+    assert plot.view_extent(mostly) == pytest.approx(mostly.extent)
+
+
+def test_plot_run_marks_unseen_cells_and_explains_circles(grid: OccupancyGrid,
+                                                          flo: np.ndarray) -> None:
+    _, pos = _run()
+    known = np.zeros(grid.shape, dtype=bool)
+    known[:, :20] = True
+    fig = plot.plot_run(grid, flo, pos, NAMES, RADII, 0.1, offsets=OFFSETS, known=known)
+    labels = [h.get_label() for h in fig.axes[0].get_legend().legend_handles]
+    assert "never seen by the sensors" in labels
+    assert any(lab.startswith("certified region + body") for lab in labels)
+    assert "start" in labels and "FLO" in labels
+    hatched = [c for c in _contours(fig) if c.hatches and c.hatches[0]]
+    assert len(hatched) == 1
+    # The hatched area is the unseen cells: its edge lies between col 19 and col 20.
+    x_edge = grid.origin_xy[0] + 20 * grid.resolution_m
+    verts = np.concatenate([p.vertices for p in hatched[0].get_paths()])
+    assert verts[:, 0].min() == pytest.approx(x_edge, abs=grid.resolution_m / 2 + 1e-9)
+    fig = plot.plot_run(grid, flo, pos, NAMES, RADII, 0.1, known=np.ones(grid.shape, bool))
+    assert not [c for c in _contours(fig) if c.hatches and c.hatches[0]]
+    with pytest.raises(MapError, match="known"):
+        plot.plot_run(grid, flo, pos, NAMES, RADII, 0.1, known=known[:, :3])
+
+
+def test_plot_regions_legend_and_labels_outside_discs() -> None:
+    fig = plot.plot_regions(OFFSETS, RADII, 0.1, names=NAMES, parents=[None, 0, 0], cell_m=0.1,
+                            title="paper's bound (Example 2.10): (exact (formopt))")
+    ax = fig.axes[0]
+    labels = [h.get_label() for h in ax.get_legend().legend_handles]
+    for expected in ("body", "certified UR radius", "UR + body (kept off obstacles)",
+                     "cells it touches (0.1 m grid, Fig. 5)", "tree edge (parent → robot)"):
+        assert expected in labels
+    texts = [a for a in ax.texts if a.get_text()]
+    assert len(texts) == 3
+    for a, centre, r in zip(texts, OFFSETS, RADII + 0.1, strict=True):
+        assert np.hypot(*(np.asarray(a.xy) - centre)) > r   # never under the disc
+    assert "((" not in ax.get_title() and "))" not in ax.get_title()
+    assert ax.get_title() == "paper's bound (Example 2.10): (exact, formopt)"
+
+
+def test_plot_deviation_identical_curves_stay_distinguishable() -> None:
+    t = np.linspace(0, 10, 101)
+    same = 0.05 * np.sin(t) ** 2
+    dev = np.stack([np.zeros_like(t), same, same], axis=-1)
+    ax = plot.plot_deviation(t, dev, RADII, NAMES).axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    left, right = lines["left deviation"], lines["right deviation (on top of left)"]
+    assert left.get_linestyle() != right.get_linestyle()
+    assert left.get_marker() != right.get_marker()
+    assert right.get_zorder() > left.get_zorder() and right.get_alpha() < 1
+    radius_lines = [lab for lab in lines if lab.startswith("certified radius")]
+    assert radius_lines == ["certified radius 0.375 m (left, right)"]
+
+
+def test_plot_values_marks_rises_and_updates() -> None:
+    t = np.arange(6.0)
+    v = np.array([5.0, 4.0, 4.5, 3.0, 3.2, 1.0])
+    ax = plot.plot_values(t, {"V": v}, mark_rises=True, updates=[2.0, 4.0]).axes[0]
+    rises = [ln for ln in ax.get_lines() if "V rose" in ln.get_label()]
+    assert len(rises) == 1
+    np.testing.assert_array_equal(rises[0].get_xdata(), [2.0, 4.0])
+    ticks = [ln for ln in ax.get_lines() if ln.get_label() == "map updates"]
+    np.testing.assert_array_equal(ticks[0].get_xdata(), [2.0, 4.0])
+    quiet = plot.plot_values(t, {"V": np.sort(v)[::-1]}, mark_rises=True).axes[0]
+    assert not any("V rose" in ln.get_label() for ln in quiet.get_lines())

@@ -67,15 +67,17 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
     written = []
     figs = {
         "run.png": plot.plot_run(grid, flo, result.positions, result.names, result.radius,
-                                 result.planning_body_radius, t=result.t, **common),
+                                 result.planning_body_radius, t=result.t, known=result.known,
+                                 **common),
         "flo_nf_path.png": plot.plot_flo_nf_path(grid, flo, result.nf.values,
                                                  result.positions[:, result.leader_index],
-                                                 goal=sc.goal),
+                                                 goal=sc.goal, known=result.known),
         "deviation.png": plot.plot_deviation(result.t, result.deviation, result.radius,
                                              result.names),
         "values.png": plot.plot_values(
             result.control_t,
             {"V(x(t))": result.leader_values, "V(x(T)) of the plan": result.leader_plan_values},
+            mark_rises=result.known is not None,
         ),
     }
     for name, fig in figs.items():
@@ -85,6 +87,7 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
         written.append(plot.animate_run(grid, flo, result.positions, result.names,
                                         result.radius, result.planning_body_radius,
                                         out / f"{prefix}run.gif", t=result.t,
+                                        headings=result.headings,
                                         max_frames=GIF_FRAMES, **common))
     return written
 
@@ -128,7 +131,12 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     # Fail on an infeasible scenario before creating any output directory.
     check_feasible(scenario)
-    names = FILES + (("run.gif",) if args.animate else ())
+    if args.animate:
+        from formopt.plot import animation_suffix  # MP4 with ffmpeg, else GIF
+
+        names = (*FILES, f"run{animation_suffix()}")
+    else:
+        names = FILES
     out = output_dir(args.out, names, args.force) if args.out else None
     result = simulate(scenario, planner_kind=args.planner, progress=True)
     summary = result.summary()
