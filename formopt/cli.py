@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK
 """The ``formopt`` command line: parse, dispatch, map errors to exit codes.
 
 The argument contract lives here in one place (docs/cli.md); each command's work is
@@ -9,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import textwrap
 import warnings
 from collections.abc import Sequence
 
@@ -26,68 +29,167 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+_MAPS = ("ROS map_server .yaml (with its PGM/PNG), plain .png/.pgm (with --resolution), "
+         "Moving AI .map or .npz")
+
+# One paragraph and two examples per command: what `formopt CMD --help` teaches.
+_HELP = {
+    "certify": (
+        "Certify the uncertainty region of every robot of a formation: the radius, around "
+        "its perfect-formation position, that it provably never leaves for any disturbance "
+        "within the file's bounds (and, in follow mode, any leader acceleration up to "
+        "leader_accel_max). 'exact' (default) is the tightest bound any method can give and "
+        "prints a witness disturbance that reaches it; 'paper' is Example 2.10's Lyapunov "
+        "bound, 'lemma' Lemma 2.11's composition, 'ellipsoid' an invariant ellipsoid. "
+        "The file's keys: docs/guide/formations.md.",
+        ["formopt certify examples/paper_triangle.toml",
+         "formopt certify examples/v5_follow.toml --method ellipsoid --json"],
+    ),
+    "flo": (
+        "Compute the formation-leader obstacle map (FLO, Theorem 2.4): the map cells where "
+        "the leader must not be, because some robot's certified region, grown by its body, "
+        "would touch an obstacle. Exact and sound on the grid. MAP: " + _MAPS + ". The "
+        "output is chosen by the suffix of --out: .npz arrays, a .png figure, or a ROS "
+        "map_server .yaml (+ .pgm beside it) for RViz or a Nav2 keepout mask.",
+        ["formopt flo examples/maps/paper.yaml --formation examples/paper_triangle.toml "
+         "--out flo.png",
+         "formopt flo examples/maps/nav2_depot/depot.yaml --formation examples/v5_follow.toml "
+         "--out flo.yaml --json"],
+    ),
+    "navfn": (
+        "Compute the navigation function to a goal: the length in metres of the shortest "
+        "path from every cell to the goal, with no local minima. Without --formation it is "
+        "for a point robot on the map's free cells; with --formation, for the formation's "
+        "leader in the free cells of its FLO. 'octile' (default) is exact 8-connected "
+        "shortest paths (Moving AI lengths); 'euclidean' is fast marching. MAP: " + _MAPS
+        + ". --out: .npz arrays, a .png figure, or a ROS map_server .yaml (+ .pgm).",
+        ["formopt navfn examples/maps/paper.yaml --goal 13.05 5.05 --out nf.png",
+         "formopt navfn examples/maps/paper.yaml --goal 13.05 5.05 "
+         "--formation examples/paper_triangle.toml --metric euclidean --json"],
+    ),
+    "run": (
+        "Simulate a scenario in closed loop: the leader driven by the convergent dynamic "
+        "window in its FLO, the followers by their PD control, with the scenario's "
+        "disturbances, sensing and robot model, and monitors that check every guarantee "
+        "(no collision, every robot inside its certified region). The scenario is checked "
+        "first: a start or goal in the FLO, a goal not connected to the start or an "
+        "inconsistent planner is refused with one line. --out DIR writes trajectory.npz, "
+        "summary.json and figures; --animate adds an MP4 (with ffmpeg) or a GIF. The file's "
+        "keys: docs/guide/scenarios.md.",
+        ["formopt run examples/paper.toml --out out/paper",
+         "formopt run examples/unicycle.toml --planner continuous --animate --out out/uni"],
+    ),
+    "compare": (
+        "Run the discrete, continuous and classic planners on the same scenario and report "
+        "them side by side: goal reached, time, path length, clearance, solve times, "
+        "fallbacks, and how often the continuous NLP's own solution was at least as good as "
+        "the best sampled candidate.",
+        ["formopt compare examples/u_trap.toml",
+         "formopt compare examples/narrow_passage.toml --out out/compare --json"],
+    ),
+    "paper": (
+        "Reproduce Section IV of Ögren & Leonard (ICRA 2003) end to end, once with the "
+        "paper's bound and once with the exact one: certified regions, FLOs, navigation "
+        "function, closed-loop runs (also under the worst-case disturbance), the paper's "
+        "figures and report.md with every number and where it comes from.",
+        ["formopt paper",
+         "formopt paper --out paper-output --force"],
+    ),
+}
+
+
+def _command(sub: argparse._SubParsersAction, name: str, summary: str) -> argparse.ArgumentParser:
+    """A subcommand whose --help has a description paragraph and two examples."""
+    description, examples = _HELP[name]
+    epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
+    return sub.add_parser(name, help=summary, description=textwrap.fill(description, 88),
+                          epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _complete_files(action: argparse.Action, *suffixes: str) -> None:
+    """Tab completion of file names with these suffixes (argcomplete, when installed)."""
+    try:
+        from argcomplete.completers import FilesCompleter
+    except ImportError:  # completion is a convenience; the CLI works without it
+        return
+    action.completer = FilesCompleter(suffixes)  # type: ignore[attr-defined]
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (the stable contract of DESIGN.md)."""
     parser = _Parser(
         prog="formopt",
         description="Certified obstacle avoidance in formation (Ögren & Leonard, ICRA 2003).",
+        epilog="Run 'formopt COMMAND --help' for a command's description and examples.\n"
+               "Shell completion (bash, zsh): eval \"$(register-python-argcomplete formopt)\"",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     from formopt import __version__
 
+    maps = ("yaml", "png", "pgm", "map", "npz")
     parser.add_argument("--version", action="version", version=f"formopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    p = sub.add_parser("certify", help="certified uncertainty regions from gains and a tree")
-    p.add_argument("formation", metavar="FORMATION.toml")
+    p = _command(sub, "certify", "certified uncertainty regions from gains and a tree")
+    _complete_files(p.add_argument("formation", metavar="FORMATION.toml",
+                                   help="formation file (docs/guide/formations.md)"), "toml")
     p.add_argument(
         "--method", choices=("paper", "lemma", "ellipsoid", "exact"), default="exact",
         help="certification method (default: exact)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("flo", help="formation-leader obstacle map of a map and a formation")
-    p.add_argument("map", metavar="MAP")
-    p.add_argument("--formation", required=True, metavar="FORMATION.toml")
+    p = _command(sub, "flo", "formation-leader obstacle map of a map and a formation")
+    _complete_files(p.add_argument("map", metavar="MAP", help="the map file"), *maps)
+    _complete_files(p.add_argument("--formation", required=True, metavar="FORMATION.toml",
+                                   help="formation file"), "toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default="exact", help="certification method for the regions (default: exact)")
     p.add_argument("--resolution", type=float, default=None,
                    help="cell size in m for a plain PNG map")
-    p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
+    p.add_argument("--out", metavar="flo.npz|flo.png|flo.yaml",
+                   help="write the FLO: npz arrays, a figure, or ROS map_server YAML + PGM")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("navfn", help="navigation function to a goal")
-    p.add_argument("map", metavar="MAP")
-    p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"))
-    p.add_argument("--formation", metavar="F.toml",
-                   help="plan for the formation's leader in its FLO (default: a point robot)")
+    p = _command(sub, "navfn", "navigation function to a goal")
+    _complete_files(p.add_argument("map", metavar="MAP", help="the map file"), *maps)
+    p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"),
+                   help="goal position in m (map frame)")
+    _complete_files(p.add_argument(
+        "--formation", metavar="F.toml",
+        help="plan for the formation's leader in its FLO (default: a point robot)"), "toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default="exact", help="certification method with --formation")
     p.add_argument("--metric", choices=("octile", "euclidean"), default="octile",
                    help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
     p.add_argument("--resolution", type=float, default=None,
                    help="cell size in m for a plain PNG map")
-    p.add_argument("--out", metavar="nf.npz|nf.png", help="write the NF (npz arrays or figure)")
+    p.add_argument("--out", metavar="nf.npz|nf.png|nf.yaml",
+                   help="write the NF: npz arrays, a figure, or ROS map_server YAML + PGM")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("run", help="simulate a scenario in closed loop")
-    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p = _command(sub, "run", "simulate a scenario in closed loop")
+    _complete_files(p.add_argument("scenario", metavar="SCENARIO.toml",
+                                   help="scenario file (docs/guide/scenarios.md)"), "toml")
     p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,
                    help="override the scenario's planner kind")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
-    p.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    p.add_argument("--animate", action="store_true",
+                   help="also write an animation (MP4 with ffmpeg, else GIF)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
-    p = sub.add_parser("compare", help="discrete vs continuous (and classic) on one scenario")
-    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p = _command(sub, "compare", "discrete vs continuous (and classic) on one scenario")
+    _complete_files(p.add_argument("scenario", metavar="SCENARIO.toml",
+                                   help="scenario file"), "toml")
     p.add_argument("--out", metavar="DIR", help="write per-planner outputs and figures")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON on stdout")
 
-    p = sub.add_parser("paper", help="reproduce the paper's Section IV example end to end")
+    p = _command(sub, "paper", "reproduce the paper's Section IV example end to end")
     p.add_argument("--out", metavar="DIR", default="paper-output",
                    help="output directory (default: paper-output)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -96,7 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``formopt`` console script."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    if "_ARGCOMPLETE" in os.environ:  # only while the shell asks for completions
+        import argcomplete
+
+        argcomplete.autocomplete(parser)
+    args = parser.parse_args(argv)
     # Warnings (e.g. an ignored map yaw) are one plain line, not a source excerpt.
     warnings.formatwarning = lambda message, *_a, **_k: f"formopt: warning: {message}\n"
     try:
