@@ -23,7 +23,11 @@ def run(args: argparse.Namespace) -> int:
     from formopt.formation import load_formation
     from formopt.grid import load_map
 
-    out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
+    out = output_path(args.out, (".npz", ".png", ".yaml"), args.force) if args.out else None
+    if out is not None and out.suffix.lower() == ".yaml":  # ROS map_server YAML + PGM
+        from formopt.ros_export import image_path_for
+
+        output_path(image_path_for(out), (".pgm",), args.force)
     grid = load_map(args.map, args.resolution)
     formation = load_formation(args.formation)
     regions = regions_from_certificate(certify(formation, method=args.method))
@@ -33,7 +37,11 @@ def run(args: argparse.Namespace) -> int:
     compute_s = time.perf_counter() - t0
 
     if out is not None:
-        if out.suffix.lower() == ".npz":
+        if out.suffix.lower() == ".yaml":
+            from formopt.ros_export import write_flo_map
+
+            write_flo_map(out, grid, flo.blocked)
+        elif out.suffix.lower() == ".npz":
             np.savez_compressed(
                 out,
                 flo=flo.blocked,

@@ -22,7 +22,11 @@ def run(args: argparse.Namespace) -> int:
     from formopt.grid import load_map
     from formopt.navfn import navigation_function, warm_up
 
-    out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
+    out = output_path(args.out, (".npz", ".png", ".yaml"), args.force) if args.out else None
+    if out is not None and out.suffix.lower() == ".yaml":  # ROS map_server YAML + PGM
+        from formopt.ros_export import image_path_for
+
+        output_path(image_path_for(out), (".pgm",), args.force)
     grid = load_map(args.map, args.resolution)
     goal = np.asarray(args.goal, dtype=float)
     free = None
@@ -54,7 +58,11 @@ def run(args: argparse.Namespace) -> int:
     compute_s = time.perf_counter() - t0
 
     if out is not None:
-        if out.suffix.lower() == ".npz":
+        if out.suffix.lower() == ".yaml":
+            from formopt.ros_export import write_nf_map
+
+            write_nf_map(out, grid, nf.values)
+        elif out.suffix.lower() == ".npz":
             np.savez_compressed(
                 out,
                 nf=nf.values,
