@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.contour import ContourSet
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
@@ -238,7 +239,7 @@ def _mark_goal(ax: Axes, goal: Sequence[float] | None) -> None:
 
 
 def _draw_contours(ax: Axes, grid: OccupancyGrid, nf_values: np.ndarray,
-                   levels: int | Sequence[float], colorbar: bool):
+                   levels: int | Sequence[float], colorbar: bool) -> ContourSet | None:
     values = _grid_values(nf_values, grid, "nf_values")
     finite = np.isfinite(values)
     if finite.sum() < 4:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from matplotlib.contour import ContourSet
@@ -282,14 +284,14 @@ def test_new_figure_shape() -> None:
 
 
 # --- files ---------------------------------------------------------------------------
-def test_save_writes_png(tmp_path, grid: OccupancyGrid) -> None:
+def test_save_writes_png(tmp_path: Path, grid: OccupancyGrid) -> None:
     out = plot.save(plot.plot_map(grid), tmp_path / "map.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with Image.open(out) as im:
         assert im.width > 300 and im.height > 100
 
 
-def test_animate_run_gif_frames(tmp_path, grid: OccupancyGrid, flo: np.ndarray) -> None:
+def test_animate_run_gif_frames(tmp_path: Path, grid: OccupancyGrid, flo: np.ndarray) -> None:
     t, pos = _run(40)
     out = plot.animate_run(grid, flo, pos, NAMES, RADII, 0.1, tmp_path / "run.gif", t=t,
                            offsets=OFFSETS, max_frames=8, fps=5, fmt="gif")
@@ -309,7 +311,7 @@ def test_no_pyplot_state_left_behind(grid: OccupancyGrid) -> None:
     assert plt.get_fignums() == before
 
 
-def test_animation_is_mp4_with_ffmpeg_and_gif_without(tmp_path, grid: OccupancyGrid,
+def test_animation_is_mp4_with_ffmpeg_and_gif_without(tmp_path: Path, grid: OccupancyGrid,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     from matplotlib.animation import FFMpegWriter
 

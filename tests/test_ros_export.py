@@ -54,7 +54,8 @@ def test_a_shipped_slam_map_round_trips(tmp_path: Path) -> None:
     _same(load_map(write_ros_map(tmp_path / "tb3.yaml", grid)[0]), grid)
 
 
-def test_flo_command_writes_a_map_of_the_flo(tmp_path: Path, capsys) -> None:
+def test_flo_command_writes_a_map_of_the_flo(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "flo.yaml"
     assert main(["flo", str(PAPER_MAP), "--formation", str(TRIANGLE), "--out", str(out)]) == 0
     grid = load_map(PAPER_MAP)

@@ -16,10 +16,15 @@ function and class has one). ``CHANGELOG.md`` at the repository root is publishe
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mkdocs.config.defaults import MkDocsConfig
 from mkdocs.structure.files import File, Files
+
+if TYPE_CHECKING:
+    from griffe import Alias, Object
 
 log = logging.getLogger("mkdocs.plugins.formopt_api")
 
@@ -129,7 +134,8 @@ def _check_docstrings(modules: list[str]) -> None:
         log.warning("missing docstring: %s", path)
 
 
-def _public_members(obj):  # noqa: ANN001, ANN202 -- griffe objects; a build-time script
+def _public_members(obj: Object | Alias) -> Iterator[Object | Alias]:
+    """Public functions and classes of a module, and the public methods of its classes."""
     for name, member in obj.members.items():
         if name.startswith("_") or member.is_alias:
             continue
