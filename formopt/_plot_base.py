@@ -54,6 +54,7 @@ def _map_figsize(view: Extent, width: float = 8.0) -> tuple[float, float]:
     """Map axes ``width`` inches wide, plus room for the legend beside them."""
     x0, x1, y0, y1 = view
     ratio = (y1 - y0) / (x1 - x0)
+    width = min(width, 7.5 / ratio)  # a tall map: narrower axes, not empty margins
     return (width + 4.4, float(np.clip(width * ratio + 0.9, 3.0, 10.0)))
 
 

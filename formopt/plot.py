@@ -361,7 +361,7 @@ def plot_deviation(t: np.ndarray, deviations: np.ndarray, radii: Sequence[float]
     n = dev.shape[1]
     r = _per_robot(radii, n, "radii")
     label = _names(names, n)
-    fig, ax = _new_axes(ax, (8.0, 4.0))
+    fig, ax = _new_axes(ax, (8.0, 4.8))
     shown = [i for i in range(n)
              if not (r[i] == 0 and not np.nanmax(np.abs(dev[:, i]), initial=0.0) > 0)]
     scale = max(float(np.nanmax(np.abs(dev), initial=0.0)), 1e-12)
@@ -380,17 +380,26 @@ def plot_deviation(t: np.ndarray, deviations: np.ndarray, radii: Sequence[float]
         if over.any():
             ax.plot(tt[over], dev[over, i], "x", color="k", ms=4, zorder=20,
                     label=f"{label[i]} outside its region")
-    for value in sorted({float(r[i]) for i in shown}):
+    dashes = ((0, (6, 3)), (0, (2, 2)), (0, (8, 2, 2, 2)), (0, (1, 3)))
+    for m, value in enumerate(sorted({float(r[i]) for i in shown})):
         who = [label[i] for i in shown if float(r[i]) == value]
         c = _colour(shown[[float(r[i]) for i in shown].index(value)]) if len(who) == 1 else "k"
-        ax.axhline(value, color=c, ls="--", lw=1.0, zorder=2,
+        ax.axhline(value, color=c, ls=dashes[m % len(dashes)], lw=1.0, zorder=2,
                    label=f"certified radius {value:.3g} m ({', '.join(who)})")
+        # The value on the line itself, so it reads without the legend.
+        ax.annotate(f"{value:.3g} m", (1.0, value), xycoords=("axes fraction", "data"),
+                    xytext=(-4, 2), textcoords="offset points", ha="right", va="bottom",
+                    fontsize="x-small", color=c)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("‖r_i − r_leader − D_i‖ [m]")
-    ax.set_ylim(bottom=0.0)
+    top = max([float(np.nanmax(dev[:, i], initial=0.0)) for i in shown] +
+              [float(r[i]) for i in shown] + [0.0])
+    ax.set_ylim(0.0, 1.08 * top if top > 0 else 1.0)
     ax.grid(True, lw=0.3)
     if shown:
-        ax.legend(fontsize="small", ncols=2, loc="best", framealpha=0.85)
+        # Below the axes: inside, it would hide a curve or a radius line.
+        ax.legend(fontsize="small", ncols=3, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+                  framealpha=0.85)
     _set_title(ax, title)
     return fig
 
