@@ -58,3 +58,19 @@ def test_tab_completion_of_commands_options_and_files(tmp_path: Path) -> None:
     files = _complete("formopt certify examples/v5", tmp_path)
     assert "examples/v5_follow.toml" in files
     assert all(f.endswith(".toml") or f.endswith("/") for f in files)
+
+
+def test_every_command_and_option_is_in_the_cli_reference() -> None:
+    """The project's rule: a new CLI option goes into docs/cli.md."""
+    text = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    sections = {}
+    for block in text.split("\n## ")[1:]:
+        heading = block.splitlines()[0]
+        if heading.startswith("`formopt "):
+            sections[heading.split()[1]] = block
+    for name, sub in _subparsers().items():
+        assert name in sections, f"docs/cli.md has no section for `formopt {name}`"
+        for action in sub._actions:
+            for option in action.option_strings:
+                if option.startswith("--") and option != "--help":
+                    assert option in sections[name], f"{option} of {name} not in docs/cli.md"
