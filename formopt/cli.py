@@ -48,7 +48,8 @@ _HELP = {
     "flo": (
         "Compute the formation-leader obstacle map (FLO, Theorem 2.4): the map cells where "
         "the leader must not be, because some robot's certified region, grown by its body, "
-        "would touch an obstacle. Exact and sound on the grid. MAP: " + _MAPS + ". The "
+        "would touch an obstacle. Exact and sound on the grid. MAP: " + _MAPS + "; or a "
+        "SCENARIO.toml instead, for exactly the FLO its run plans on. The "
         "output is chosen by the suffix of --out: .npz arrays, a .png figure, or a ROS "
         "map_server .yaml (+ .pgm beside it) for RViz or a Nav2 keepout mask.",
         ["formopt flo examples/maps/paper.yaml --formation examples/paper_triangle.toml "
@@ -62,10 +63,10 @@ _HELP = {
         "for a point robot on the map's free cells; with --formation, for the formation's "
         "leader in the free cells of its FLO. 'octile' (default) is exact 8-connected "
         "shortest paths (Moving AI lengths); 'euclidean' is fast marching. MAP: " + _MAPS
-        + ". --out: .npz arrays, a .png figure, or a ROS map_server .yaml (+ .pgm).",
+        + "; or a SCENARIO.toml instead (no --goal), for the NF its run plans on. --out: "
+        ".npz arrays, a .png figure, or a ROS map_server .yaml (+ .pgm).",
         ["formopt navfn examples/maps/paper.yaml --goal 13.05 5.05 --out nf.png",
-         "formopt navfn examples/maps/paper.yaml --goal 13.05 5.05 "
-         "--formation examples/paper_triangle.toml --metric euclidean --json"],
+         "formopt navfn examples/paper.toml --metric euclidean --out nf.yaml --json"],
     ),
     "run": (
         "Simulate a scenario in closed loop: the leader driven by the convergent dynamic "
@@ -141,11 +142,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
     p = _command(sub, "flo", "formation-leader obstacle map of a map and a formation")
-    _complete_files(p.add_argument("map", metavar="MAP", help="the map file"), *maps)
-    _complete_files(p.add_argument("--formation", required=True, metavar="FORMATION.toml",
-                                   help="formation file"), "toml")
+    _complete_files(p.add_argument(
+        "map", metavar="MAP|SCENARIO.toml",
+        help="a map (needs --formation) or a scenario (the FLO its run uses)"), *maps, "toml")
+    _complete_files(p.add_argument("--formation", metavar="FORMATION.toml",
+                                   help="the formation (with a MAP)"), "toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
-                   default="exact", help="certification method for the regions (default: exact)")
+                   default=None, help="certification method for the regions (default: exact, "
+                   "or the scenario's)")
     p.add_argument("--resolution", type=float, default=None,
                    help="cell size in m for a plain PNG map")
     p.add_argument("--out", metavar="flo.npz|flo.png|flo.yaml",
@@ -154,14 +158,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
     p = _command(sub, "navfn", "navigation function to a goal")
-    _complete_files(p.add_argument("map", metavar="MAP", help="the map file"), *maps)
-    p.add_argument("--goal", nargs=2, type=float, required=True, metavar=("X", "Y"),
-                   help="goal position in m (map frame)")
+    _complete_files(p.add_argument(
+        "map", metavar="MAP|SCENARIO.toml",
+        help="a map (needs --goal) or a scenario (the NF its run uses)"), *maps, "toml")
+    p.add_argument("--goal", nargs=2, type=float, default=None, metavar=("X", "Y"),
+                   help="the goal in m, map frame (with a MAP)")
     _complete_files(p.add_argument(
         "--formation", metavar="F.toml",
         help="plan for the formation's leader in its FLO (default: a point robot)"), "toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
-                   default="exact", help="certification method with --formation")
+                   default=None, help="certification method with --formation (default: "
+                   "exact, or the scenario's)")
     p.add_argument("--metric", choices=("octile", "euclidean"), default="octile",
                    help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
     p.add_argument("--resolution", type=float, default=None,
