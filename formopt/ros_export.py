@@ -52,17 +52,21 @@ def _check_yaml_path(path: str | Path) -> Path:
 
 def _write(path: Path, pixels: np.ndarray, resolution_m: float,
            origin_xy: tuple[float, float], occupied_thresh: float, free_thresh: float,
-           comment: str = "") -> tuple[Path, Path]:
+           comment: str, image_to: str | Path | None, image_name: str | None
+           ) -> tuple[Path, Path]:
     """Write the PGM (grid row 0 = bottom, so flipped) and the YAML naming it."""
     from PIL import Image
 
-    image = image_path_for(path)
+    image = image_path_for(path) if image_to is None else Path(image_to)
+    name = image.name if image_name is None else str(image_name)
+    if not name or "\n" in name or name != name.strip():
+        raise FormoptError(f"ROS map: expected a plain image file name, got {name!r}")
     Image.fromarray(np.ascontiguousarray(pixels[::-1]).astype(np.uint8), mode="L").save(
         image, format="PPM")  # Pillow's PPM writer writes binary PGM (P5) for mode L
     # repr() of a float round-trips exactly through YAML, so origin and resolution do.
     lines = [
         *(f"# {c}" for c in comment.splitlines() if c),
-        f"image: {image.name}",
+        f"image: {name}",
         "mode: trinary",
         f"resolution: {float(resolution_m)!r}",
         f"origin: [{float(origin_xy[0])!r}, {float(origin_xy[1])!r}, 0.0]",
@@ -74,7 +78,9 @@ def _write(path: Path, pixels: np.ndarray, resolution_m: float,
     return path, image
 
 
-def write_ros_map(path: str | Path, grid: OccupancyGrid) -> tuple[Path, Path]:
+def write_ros_map(path: str | Path, grid: OccupancyGrid, *,
+                  image_to: str | Path | None = None, image_name: str | None = None
+                  ) -> tuple[Path, Path]:
     """Write ``grid`` as ``path`` (YAML) and the PGM beside it.
 
     Parameters
@@ -83,6 +89,12 @@ def write_ros_map(path: str | Path, grid: OccupancyGrid) -> tuple[Path, Path]:
         The YAML file (``.yaml``); the image is :func:`image_path_for` of it.
     grid : OccupancyGrid
         Occupied cells are written black, unknown cells grey (205), free cells white.
+    image_to : str or Path, optional
+        Write the PGM here instead (all three writers take it), e.g. a temporary file
+        to be renamed; ``image_name`` is then the name the YAML gives (default: the
+        name of the file written).
+    image_name : str, optional
+        The ``image:`` entry of the YAML, resolved by readers beside the YAML.
 
     Returns
     -------
@@ -95,10 +107,11 @@ def write_ros_map(path: str | Path, grid: OccupancyGrid) -> tuple[Path, Path]:
     pixels[grid.unknown] = UNKNOWN_PIXEL
     pixels[grid.occupied] = OCCUPIED_PIXEL
     return _write(out, pixels, grid.resolution_m, grid.origin_xy, 0.65, 0.1,
-                  comment="written by formopt (formopt.ros_export.write_ros_map)")
+                  "written by formopt (formopt.ros_export.write_ros_map)", image_to, image_name)
 
 
-def write_flo_map(path: str | Path, grid: OccupancyGrid, blocked: np.ndarray
+def write_flo_map(path: str | Path, grid: OccupancyGrid, blocked: np.ndarray, *,
+                  image_to: str | Path | None = None, image_name: str | None = None
                   ) -> tuple[Path, Path]:
     """Write a formation-leader obstacle map: blocked cells occupied, the rest free.
 
@@ -112,12 +125,14 @@ def write_flo_map(path: str | Path, grid: OccupancyGrid, blocked: np.ndarray
         raise MapError(f"FLO: expected an array of the map's shape {grid.shape}, "
                        f"got {mask.shape}")
     pixels = np.where(mask, OCCUPIED_PIXEL, FREE_PIXEL).astype(np.uint8)
-    return _write(out, pixels, grid.resolution_m, grid.origin_xy, 0.65, 0.1, comment=(
+    return _write(out, pixels, grid.resolution_m, grid.origin_xy, 0.65, 0.1, (
         "formation-leader obstacle map (FLO) written by formopt: occupied = cells where\n"
-        "the leader must not be (some robot's certified region would touch an obstacle)"))
+        "the leader must not be (some robot's certified region would touch an obstacle)"),
+        image_to, image_name)
 
 
-def write_nf_map(path: str | Path, grid: OccupancyGrid, values: np.ndarray
+def write_nf_map(path: str | Path, grid: OccupancyGrid, values: np.ndarray, *,
+                 image_to: str | Path | None = None, image_name: str | None = None
                  ) -> tuple[Path, Path]:
     """Write a navigation function: unreachable cells occupied, reachable ones shaded.
 
@@ -137,6 +152,7 @@ def write_nf_map(path: str | Path, grid: OccupancyGrid, values: np.ndarray
     if top > 0:
         shade[reach] = np.round(span * nf[reach] / top)
     pixels = np.where(reach, FREE_PIXEL - shade, OCCUPIED_PIXEL).astype(np.uint8)
-    return _write(out, pixels, grid.resolution_m, grid.origin_xy, 0.65, 0.5, comment=(
+    return _write(out, pixels, grid.resolution_m, grid.origin_xy, 0.65, 0.5, (
         "navigation function written by formopt: occupied = cannot reach the goal;\n"
-        f"free pixels p (128..254) encode NF [m] = (254 - p) / {span} * {top!r}"))
+        f"free pixels p (128..254) encode NF [m] = (254 - p) / {span} * {top!r}"),
+        image_to, image_name)

@@ -102,3 +102,17 @@ def test_bad_paths_and_shapes(tmp_path: Path) -> None:
         write_flo_map(tmp_path / "f.yaml", grid, np.zeros((2, 3), dtype=bool))
     with pytest.raises(MapError, match="shape"):
         write_nf_map(tmp_path / "n.yaml", grid, np.zeros((3, 2)))
+
+
+def test_staged_write_names_the_final_image(tmp_path: Path) -> None:
+    """Written under temporary names and renamed (as the CLI does): the YAML must name
+    the final PGM, not the temporary one."""
+    grid = OccupancyGrid(np.eye(5, dtype=bool), 0.5, (1.0, 2.0))
+    yaml_tmp, pgm_tmp = tmp_path / ".m.yaml.tmp.yaml", tmp_path / ".m.pgm.tmp.pgm"
+    write_flo_map(yaml_tmp, grid, grid.occupied, image_to=pgm_tmp, image_name="m.pgm")
+    assert "image: m.pgm" in yaml_tmp.read_text()
+    yaml_tmp.rename(tmp_path / "m.yaml")
+    pgm_tmp.rename(tmp_path / "m.pgm")
+    _same(load_map(tmp_path / "m.yaml"), grid)
+    with pytest.raises(FormoptError, match="image file name"):
+        write_ros_map(tmp_path / "x.yaml", grid, image_name="a\nb.pgm")

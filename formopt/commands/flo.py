@@ -10,7 +10,7 @@ import argparse
 
 import numpy as np
 
-from formopt.commands._io import output_path, print_json
+from formopt.commands._io import atomic_output, output_path, print_json
 from formopt.commands._maps import load_inputs
 
 __all__ = ["run"]
@@ -35,23 +35,29 @@ def run(args: argparse.Namespace) -> int:
     flo = maps.flo
     compute_s = maps.compute_s["flo"]
 
-    if out is not None:
-        if out.suffix.lower() == ".yaml":
-            from formopt.ros_export import write_flo_map
+    if out is not None and out.suffix.lower() == ".yaml":
+        # ROS map_server YAML + the PGM it names, each staged and renamed like below.
+        from formopt.ros_export import image_path_for, write_flo_map
 
-            write_flo_map(out, grid, flo.blocked)
-        elif out.suffix.lower() == ".npz":
-            np.savez_compressed(
-                out,
-                flo=flo.blocked,
-                occupied=grid.occupied,
-                resolution=np.float64(grid.resolution_m),
-                origin=np.asarray(grid.origin_xy, dtype=float),
-            )
-        else:
-            from formopt.plot import plot_flo, save
+        pgm = image_path_for(out)
+        with atomic_output(out, args.force) as tmp, atomic_output(pgm, args.force) as tmp_pgm:
+            write_flo_map(tmp, grid, flo.blocked, image_to=tmp_pgm, image_name=pgm.name)
+    elif out is not None:
+        # Written under a temporary name and renamed: never half written, never replacing
+        # a file that appeared meanwhile (without --force).
+        with atomic_output(out, args.force) as tmp:
+            if out.suffix.lower() == ".npz":
+                np.savez_compressed(
+                    tmp,
+                    flo=flo.blocked,
+                    occupied=grid.occupied,
+                    resolution=np.float64(grid.resolution_m),
+                    origin=np.asarray(grid.origin_xy, dtype=float),
+                )
+            else:
+                from formopt.plot import plot_flo, save
 
-            save(plot_flo(grid, flo.blocked), out)
+                save(plot_flo(grid, flo.blocked), tmp)
 
     flo_cells = int(flo.blocked.sum())
     if args.json:
