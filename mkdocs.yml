@@ -81,6 +81,7 @@ nav:
       - Architecture: architecture.md
       - API contract: api-contract.md
       - Conventions: conventions.md
+      - Limits and hostile inputs: limits.md
   # Replaced by the hook with one page per public module of formopt (api/index.md first).
   - API reference: api/index.md
   - Changelog: changelog.md

@@ -113,7 +113,31 @@ def on_files(files: Files, config: MkDocsConfig) -> Files:
         files.append(File.generated(config, "changelog.md",
                                     content=changelog.read_text(encoding="utf-8")))
     _check_docstrings(modules)
+    _nav_omitted(files, config)
     return files
+
+
+def _nav_paths(entry: object) -> set[str]:
+    if isinstance(entry, str):
+        return {entry}
+    if isinstance(entry, dict):
+        return set().union(*(_nav_paths(v) for v in entry.values()))
+    if isinstance(entry, list):
+        return set().union(*(_nav_paths(v) for v in entry)) if entry else set()
+    return set()
+
+
+def _nav_omitted(files: Files, config: MkDocsConfig) -> None:
+    """A page someone added to docs/ but not to the nav goes under "More pages".
+
+    Several people add pages; a page missing from ``mkdocs.yml`` should be findable on
+    the site, not fail the strict build. (A broken link still does.)
+    """
+    listed = _nav_paths(config.nav)
+    extra = sorted(f.src_uri for f in files.documentation_pages()
+                   if f.src_uri not in listed and not f.src_uri.startswith("api/"))
+    if extra and config.nav is not None:
+        config.nav.append({"More pages": extra})
 
 
 def _check_docstrings(modules: list[str]) -> None:
