@@ -68,6 +68,7 @@ nav:
       - Scenario files: guide/scenarios.md
       - Maps: guide/maps.md
       - Figures: guide/figures.md
+      - Campaigns (sweep): guide/sweep.md
   - Command line: cli.md
   - Theory:
       - Formation control: theory/formation-control.md

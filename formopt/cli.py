@@ -139,6 +139,16 @@ _HELP = {
         ["formopt compare examples/u_trap.toml",
          "formopt compare examples/narrow_passage.toml --out out/compare --json"],
     ),
+    "sweep": (
+        "Run one base scenario over many variations (a [grid] product and/or seeded "
+        "[sample] points of gains, seeds, planners, maps, addressed by dotted paths) on "
+        "Dask: a local cluster by default, or a running scheduler. Each run is one row of "
+        "DIR/runs.csv keyed by its scenario hash, so rerunning the same command resumes an "
+        "interrupted sweep; DIR/report.md summarises success rates. The file's keys: "
+        "docs/guide/sweep.md.",
+        ["formopt sweep sweep.toml --out results --workers 2",
+         "formopt sweep sweep.toml --out results --scheduler tcp://head:8786 --json"],
+    ),
     "paper": (
         "Reproduce Section IV of Ögren & Leonard (ICRA 2003) end to end, once with the "
         "paper's bound and once with the exact one: certified regions, FLOs, navigation "
@@ -234,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    help="scenario file (docs/guide/scenarios.md)"), "toml")
     p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,
                    help="override the scenario's planner kind")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="override the scenario's [disturbance] seed")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
     p.add_argument("--animate", action="store_true",
                    help="also write an animation (MP4 with ffmpeg, else GIF)")
@@ -246,6 +258,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write per-planner outputs and figures")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON on stdout")
+
+    p = _command(sub, "sweep", "a campaign of runs over gains, seeds, planners, maps")
+    _complete_files(p.add_argument("spec", metavar="SWEEP.toml",
+                                   help="sweep file (docs/guide/sweep.md)"), "toml")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="sweep directory (runs.csv, runs/, report.md); rerun to resume")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local Dask cluster (default: the cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="use a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--keep", action="store_true",
+                   help="also keep each run's trajectory.npz and figures")
+    p.add_argument("--force", action="store_true", help="discard a DIR made by another sweep")
+    p.add_argument("--json", action="store_true", help="print the counts as JSON on stdout")
 
     p = _command(sub, "paper", "reproduce the paper's Section IV example end to end")
     p.add_argument("--out", metavar="DIR", default="paper-output",

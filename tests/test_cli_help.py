@@ -14,7 +14,7 @@ import pytest
 from formopt.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMANDS = ("certify", "flo", "navfn", "run", "compare", "paper")
+COMMANDS = ("certify", "flo", "navfn", "run", "compare", "sweep", "paper")
 
 
 def _subparsers() -> dict:
