@@ -19,6 +19,7 @@ import warnings
 from collections.abc import Sequence
 
 from formopt.exceptions import FormoptError
+from formopt.planner.config import KINDS as PLANNER_KINDS
 
 __all__ = ["main", "build_parser"]
 
@@ -242,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "run", "simulate a scenario in closed loop")
     _complete_files(p.add_argument("scenario", metavar="SCENARIO.toml",
                                    help="scenario file (docs/guide/scenarios.md)"), "toml")
-    p.add_argument("--planner", choices=("discrete", "continuous", "classic"), default=None,
+    p.add_argument("--planner", choices=PLANNER_KINDS, default=None,
                    help="override the scenario's planner kind")
     p.add_argument("--seed", type=int, default=None, metavar="N",
                    help="override the scenario's [disturbance] seed")
