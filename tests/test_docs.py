@@ -47,7 +47,11 @@ def test_formation_guide_documents_exactly_the_accepted_keys() -> None:
 def test_scenario_guide_documents_exactly_the_accepted_keys() -> None:
     md = (GUIDE / "scenarios.md").read_text(encoding="utf-8")
     tables = {"planner", "disturbance", "sensor", "robot", "certify"}
-    top = set(scenario_mod._TOP_KEYS) - tables
+    # Tables documented on their own theory page; the guide links to each.
+    elsewhere = {"formation_motion"}
+    for table in elsewhere & set(scenario_mod._TOP_KEYS):
+        assert f"`[{table}]`" in md
+    top = set(scenario_mod._TOP_KEYS) - tables - elsewhere
     assert _table_keys(md, "Top level") == top
     planner = set(scenario_mod._PLANNER_KEYS) | {
         f.name for f in dataclasses.fields(PlannerConfig) if f.name != "accel_max"}
