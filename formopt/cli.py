@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK
 """The ``formopt`` command line: parse, dispatch, map errors to exit codes.
 
 The argument contract lives here in one place (docs/cli.md); each command's work is
@@ -13,6 +14,7 @@ import math
 import os
 import signal
 import sys
+import textwrap
 import warnings
 from collections.abc import Sequence
 
@@ -79,36 +81,149 @@ def _finite_float(text: str) -> float:
     return value
 
 
+_MAPS = ("ROS map_server .yaml (with its PGM/PNG), plain .png/.pgm (with --resolution), "
+         "Moving AI .map or .npz")
+
+# One paragraph and two examples per command: what `formopt CMD --help` teaches.
+_HELP = {
+    "certify": (
+        "Certify the uncertainty region of every robot of a formation: the radius, around "
+        "its perfect-formation position, that it provably never leaves for any disturbance "
+        "within the file's bounds (and, in follow mode, any leader acceleration up to "
+        "leader_accel_max). 'exact' (default) is the tightest bound any method can give and "
+        "prints a witness disturbance that reaches it; 'paper' is Example 2.10's Lyapunov "
+        "bound, 'lemma' Lemma 2.11's composition, 'ellipsoid' an invariant ellipsoid. "
+        "The file's keys: docs/guide/formations.md.",
+        ["formopt certify examples/paper_triangle.toml",
+         "formopt certify examples/v5_follow.toml --method ellipsoid --json"],
+    ),
+    "flo": (
+        "Compute the formation-leader obstacle map (FLO, Theorem 2.4): the map cells where "
+        "the leader must not be, because some robot's certified region, grown by its body, "
+        "would touch an obstacle. Exact and sound on the grid. MAP: " + _MAPS + "; or a "
+        "SCENARIO.toml instead, for exactly the FLO its run plans on. The "
+        "output is chosen by the suffix of --out: .npz arrays, a .png figure, or a ROS "
+        "map_server .yaml (+ .pgm beside it) for RViz or a Nav2 keepout mask.",
+        ["formopt flo examples/maps/paper.yaml --formation examples/paper_triangle.toml "
+         "--out flo.png",
+         "formopt flo examples/maps/nav2_depot/depot.yaml --formation examples/v5_follow.toml "
+         "--out flo.yaml --json"],
+    ),
+    "navfn": (
+        "Compute the navigation function to a goal: the length in metres of the shortest "
+        "path from every cell to the goal, with no local minima. Without --formation it is "
+        "for a point robot on the map's free cells; with --formation, for the formation's "
+        "leader in the free cells of its FLO. 'octile' (default) is exact 8-connected "
+        "shortest paths (Moving AI lengths); 'euclidean' is fast marching. MAP: " + _MAPS
+        + "; or a SCENARIO.toml instead (no --goal), for the NF its run plans on. --out: "
+        ".npz arrays, a .png figure, or a ROS map_server .yaml (+ .pgm).",
+        ["formopt navfn examples/maps/paper.yaml --goal 13.05 5.05 --out nf.png",
+         "formopt navfn examples/paper.toml --metric euclidean --out nf.yaml --json"],
+    ),
+    "run": (
+        "Simulate a scenario in closed loop: the leader driven by the convergent dynamic "
+        "window in its FLO, the followers by their PD control, with the scenario's "
+        "disturbances, sensing and robot model, and monitors that check every guarantee "
+        "(no collision, every robot inside its certified region). The scenario is checked "
+        "first: a start or goal in the FLO, a goal not connected to the start or an "
+        "inconsistent planner is refused with one line. --out DIR writes trajectory.npz, "
+        "summary.json and figures; --animate adds an MP4 (with ffmpeg) or a GIF. The file's "
+        "keys: docs/guide/scenarios.md.",
+        ["formopt run examples/paper.toml --out out/paper",
+         "formopt run examples/unicycle.toml --planner continuous --animate --out out/uni"],
+    ),
+    "where": (
+        "List admissible leader positions near a point: starts connected to the scenario's "
+        "goal and goals connected to its start, exactly as the planner accepts them (outside "
+        "the FLO, off its cell boundaries, in one connected free region), nearest first, "
+        "with each one's clearance to the FLO. Use it when run refuses a start or goal.",
+        ["formopt where examples/turtlebot3_world.toml --near 0 0 --count 3",
+         "formopt where examples/paper.toml --min-margin 0.2 --json"],
+    ),
+    "compare": (
+        "Run the discrete, continuous and classic planners on the same scenario and report "
+        "them side by side: goal reached, time, path length, clearance, solve times, "
+        "fallbacks, and how often the continuous NLP's own solution was at least as good as "
+        "the best sampled candidate.",
+        ["formopt compare examples/u_trap.toml",
+         "formopt compare examples/narrow_passage.toml --out out/compare --json"],
+    ),
+    "sweep": (
+        "Run one base scenario over many variations (a [grid] product and/or seeded "
+        "[sample] points of gains, seeds, planners, maps, addressed by dotted paths) on "
+        "Dask: a local cluster by default, or a running scheduler. Each run is one row of "
+        "DIR/runs.csv keyed by its scenario hash, so rerunning the same command resumes an "
+        "interrupted sweep; DIR/report.md summarises success rates. The file's keys: "
+        "docs/guide/sweep.md.",
+        ["formopt sweep sweep.toml --out results --workers 2",
+         "formopt sweep sweep.toml --out results --scheduler tcp://head:8786 --json"],
+    ),
+    "paper": (
+        "Reproduce Section IV of Ögren & Leonard (ICRA 2003) end to end, once with the "
+        "paper's bound and once with the exact one: certified regions, FLOs, navigation "
+        "function, closed-loop runs (also under the worst-case disturbance), the paper's "
+        "figures and report.md with every number and where it comes from.",
+        ["formopt paper",
+         "formopt paper --out paper-output --force"],
+    ),
+}
+
+
+def _command(sub: argparse._SubParsersAction, name: str, summary: str) -> argparse.ArgumentParser:
+    """A subcommand whose --help has a description paragraph and two examples."""
+    description, examples = _HELP[name]
+    epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
+    return sub.add_parser(name, help=summary, description=textwrap.fill(description, 88),
+                          epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _complete_files(action: argparse.Action, *suffixes: str) -> None:
+    """Tab completion of file names with these suffixes (argcomplete, when installed)."""
+    try:
+        from argcomplete.completers import FilesCompleter
+    except ImportError:  # completion is a convenience; the CLI works without it
+        return
+    action.completer = FilesCompleter(suffixes)  # type: ignore[attr-defined]
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (the stable contract of DESIGN.md)."""
     parser = _Parser(
         prog="formopt",
         description="Certified obstacle avoidance in formation (Ögren & Leonard, ICRA 2003).",
+        epilog="Run 'formopt COMMAND --help' for a command's description and examples.\n"
+               "Shell completion (bash, zsh): eval \"$(register-python-argcomplete formopt)\"",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     from formopt import __version__
 
+    maps = ("yaml", "png", "pgm", "map", "npz")
     parser.add_argument("--version", action="version", version=f"formopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    p = sub.add_parser("certify", help="certified uncertainty regions from gains and a tree")
-    p.add_argument("formation", metavar="FORMATION.toml")
+    p = _command(sub, "certify", "certified uncertainty regions from gains and a tree")
+    _complete_files(p.add_argument("formation", metavar="FORMATION.toml",
+                                   help="formation file (docs/guide/formations.md)"), "toml")
     p.add_argument(
         "--method", choices=("paper", "lemma", "ellipsoid", "exact"), default="exact",
         help="certification method (default: exact)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("flo", help="formation-leader obstacle map of a map and a formation")
-    p.add_argument("map", metavar="MAP|SCENARIO.toml",
-                   help="a map (needs --formation) or a scenario (the FLO its run uses)")
-    p.add_argument("--formation", metavar="FORMATION.toml", help="the formation (with a MAP)")
+    p = _command(sub, "flo", "formation-leader obstacle map of a map and a formation")
+    _complete_files(p.add_argument(
+        "map", metavar="MAP|SCENARIO.toml",
+        help="a map (needs --formation) or a scenario (the FLO its run uses)"), *maps, "toml")
+    _complete_files(p.add_argument("--formation", metavar="FORMATION.toml",
+                                   help="the formation (with a MAP)"), "toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default=None, help="certification method for the regions (default: exact, "
                    "or the scenario's)")
     p.add_argument("--resolution", type=_finite_float, default=None,
                    help="cell size in m for a plain PNG map")
-    p.add_argument("--out", metavar="flo.npz|flo.png", help="write the FLO (npz arrays or figure)")
+    p.add_argument("--out", metavar="flo.npz|flo.png|flo.yaml",
+                   help="write the FLO: npz arrays, a figure, or ROS map_server YAML + PGM")
     p.add_argument("--heading", type=float, default=None, metavar="DEG",
                    help="rotating scenario: the lifted FLO's bin holding this heading")
     p.add_argument("--all-headings", action="store_true",
@@ -116,13 +231,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("navfn", help="navigation function to a goal")
-    p.add_argument("map", metavar="MAP|SCENARIO.toml",
-                   help="a map (needs --goal) or a scenario (the NF its run uses)")
+    p = _command(sub, "navfn", "navigation function to a goal")
+    _complete_files(p.add_argument(
+        "map", metavar="MAP|SCENARIO.toml",
+        help="a map (needs --goal) or a scenario (the NF its run uses)"), *maps, "toml")
     p.add_argument("--goal", nargs=2, type=_finite_float, default=None, metavar=("X", "Y"),
-                   help="the goal (with a MAP)")
-    p.add_argument("--formation", metavar="F.toml",
-                   help="plan for the formation's leader in its FLO (default: a point robot)")
+                   help="the goal in m, map frame (with a MAP)")
+    _complete_files(p.add_argument(
+        "--formation", metavar="F.toml",
+        help="plan for the formation's leader in its FLO (default: a point robot)"), "toml")
     p.add_argument("--method", choices=("paper", "lemma", "ellipsoid", "exact"),
                    default=None, help="certification method with --formation (default: "
                    "exact, or the scenario's)")
@@ -130,12 +247,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="octile (8-connected, exact on the grid) or euclidean (fast marching)")
     p.add_argument("--resolution", type=_finite_float, default=None,
                    help="cell size in m for a plain PNG map")
-    p.add_argument("--out", metavar="nf.npz|nf.png", help="write the NF (npz arrays or figure)")
+    p.add_argument("--out", metavar="nf.npz|nf.png|nf.yaml",
+                   help="write the NF: npz arrays, a figure, or ROS map_server YAML + PGM")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("where", help="admissible leader starts and goals near a point")
-    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p = _command(sub, "where", "admissible leader starts and goals near a point")
+    _complete_files(p.add_argument("scenario", metavar="SCENARIO.toml",
+                                   help="scenario file (docs/guide/scenarios.md)"), "toml")
     p.add_argument("--near", nargs=2, type=float, default=None, metavar=("X", "Y"),
                    help="list positions near this point (default: the scenario's start "
                    "for starts, its goal for goals)")
@@ -144,27 +263,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only positions at least M m from the FLO (default: 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("run", help="simulate a scenario in closed loop")
-    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p = _command(sub, "run", "simulate a scenario in closed loop")
+    _complete_files(p.add_argument("scenario", metavar="SCENARIO.toml",
+                                   help="scenario file (docs/guide/scenarios.md)"), "toml")
     p.add_argument("--planner", choices=PLANNER_KINDS, default=None,
                    help="override the scenario's planner kind")
     p.add_argument("--seed", type=int, default=None, metavar="N",
                    help="override the scenario's [disturbance] seed")
     p.add_argument("--out", metavar="DIR", help="write trajectory.npz, summary.json, figures")
-    p.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    p.add_argument("--animate", action="store_true",
+                   help="also write an animation (MP4 with ffmpeg, else GIF)")
     p.add_argument("--csv", action="store_true",
                    help="also write DIR/trajectory.csv, one row per step and robot (needs --out)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
 
-    p = sub.add_parser("compare", help="discrete vs continuous (and classic) on one scenario")
-    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p = _command(sub, "compare", "discrete vs continuous (and classic) on one scenario")
+    _complete_files(p.add_argument("scenario", metavar="SCENARIO.toml",
+                                   help="scenario file"), "toml")
     p.add_argument("--out", metavar="DIR", help="write per-planner outputs and figures")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON on stdout")
 
-    p = sub.add_parser("sweep", help="a campaign of runs over gains, seeds, planners, maps")
-    p.add_argument("spec", metavar="SWEEP.toml")
+    p = _command(sub, "sweep", "a campaign of runs over gains, seeds, planners, maps")
+    _complete_files(p.add_argument("spec", metavar="SWEEP.toml",
+                                   help="sweep file (docs/guide/sweep.md)"), "toml")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="sweep directory (runs.csv, runs/, report.md); rerun to resume")
     p.add_argument("--workers", type=int, default=None, metavar="N",
@@ -176,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="discard a DIR made by another sweep")
     p.add_argument("--json", action="store_true", help="print the counts as JSON on stdout")
 
-    p = sub.add_parser("paper", help="reproduce the paper's Section IV example end to end")
+    p = _command(sub, "paper", "reproduce the paper's Section IV example end to end")
     p.add_argument("--out", metavar="DIR", default="paper-output",
                    help="output directory (default: paper-output)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -185,7 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``formopt`` console script."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    if "_ARGCOMPLETE" in os.environ:  # only while the shell asks for completions
+        import argcomplete
+
+        argcomplete.autocomplete(parser)
+    args = parser.parse_args(argv)
     if getattr(args, "out", None) == "":
         sys.stderr.write(f"formopt {args.command}: error: --out: expected a path, got ''\n")
         return 2

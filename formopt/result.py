@@ -247,15 +247,17 @@ class SimulationResult:
         li = self.leader_index
         return {
             "run": plot.plot_run(sc.grid, flo, self.positions, self.names, self.radius,
-                                 self.planning_body_radius, t=self.t,
+                                 self.planning_body_radius, t=self.t, known=self.known,
                                  offsets=self.offsets_from_leader, leader_index=li,
                                  goal=sc.goal),
             "flo_nf_path": plot.plot_flo_nf_path(sc.grid, flo, self.nf.values,
-                                                 self.positions[:, li], goal=sc.goal),
+                                                 self.positions[:, li], goal=sc.goal,
+                                                 known=self.known),
             "deviation": plot.plot_deviation(self.t, self.deviation, self.radius, self.names),
             "values": plot.plot_values(
                 self.control_t,
                 {"V(x(t))": self.leader_values, "V(x(T)) of the plan": self.leader_plan_values},
+                mark_rises=self.known is not None,
             ),
         }
 
@@ -268,7 +270,7 @@ class SimulationResult:
         sc = self.scenario
         # plot.py draws on the Agg canvas without pyplot: no figure manager to close.
         fig = plot.plot_run(sc.grid, self.flo.blocked, self.positions, self.names, self.radius,
-                            self.planning_body_radius, t=self.t,
+                            self.planning_body_radius, t=self.t, known=self.known,
                             offsets=self.offsets_from_leader, leader_index=self.leader_index,
                             goal=sc.goal)
         buf = io.BytesIO()

@@ -33,14 +33,25 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError("flo: --heading/--all-headings need a SCENARIO.toml with "
                                 "[formation_motion]")
         return flo_cli(args, inputs.scenario)
-    out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
+    out = output_path(args.out, (".npz", ".png", ".yaml"), args.force) if args.out else None
+    if out is not None and out.suffix.lower() == ".yaml":  # ROS map_server YAML + PGM
+        from formopt.ros_export import image_path_for
+
+        output_path(image_path_for(out), (".pgm",), args.force)
     inputs = load_inputs(args, "flo")
     grid = inputs.grid
     maps = leader_maps(grid, inputs.formation, inputs.method, None, inputs.robot)
     flo = maps.flo
     compute_s = maps.compute_s["flo"]
 
-    if out is not None:
+    if out is not None and out.suffix.lower() == ".yaml":
+        # ROS map_server YAML + the PGM it names, each staged and renamed like below.
+        from formopt.ros_export import image_path_for, write_flo_map
+
+        pgm = image_path_for(out)
+        with atomic_output(out, args.force) as tmp, atomic_output(pgm, args.force) as tmp_pgm:
+            write_flo_map(tmp, grid, flo.blocked, image_to=tmp_pgm, image_name=pgm.name)
+    elif out is not None:
         # Written under a temporary name and renamed: never half written, never replacing
         # a file that appeared meanwhile (without --force).
         with atomic_output(out, args.force) as tmp:

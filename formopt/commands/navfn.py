@@ -26,7 +26,11 @@ def run(args: argparse.Namespace) -> int:
     """
     from formopt.navfn import navigation_function, warm_up
 
-    out = output_path(args.out, (".npz", ".png"), args.force) if args.out else None
+    out = output_path(args.out, (".npz", ".png", ".yaml"), args.force) if args.out else None
+    if out is not None and out.suffix.lower() == ".yaml":  # ROS map_server YAML + PGM
+        from formopt.ros_export import image_path_for
+
+        output_path(image_path_for(out), (".pgm",), args.force)
     inputs = load_inputs(args, "navfn")
     grid, goal = inputs.grid, inputs.goal
     maps = flo_blocked = None
@@ -57,7 +61,14 @@ def run(args: argparse.Namespace) -> int:
         nf = navigation_function(grid, goal, metric=args.metric)
         compute_s = time.perf_counter() - t0
 
-    if out is not None:
+    if out is not None and out.suffix.lower() == ".yaml":
+        # ROS map_server YAML + the PGM it names, each staged and renamed like below.
+        from formopt.ros_export import image_path_for, write_nf_map
+
+        pgm = image_path_for(out)
+        with atomic_output(out, args.force) as tmp, atomic_output(pgm, args.force) as tmp_pgm:
+            write_nf_map(tmp, grid, nf.values, image_to=tmp_pgm, image_name=pgm.name)
+    elif out is not None:
         # Written under a temporary name and renamed: never half written, never replacing
         # a file that appeared meanwhile (without --force).
         with atomic_output(out, args.force) as tmp:

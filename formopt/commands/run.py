@@ -73,6 +73,7 @@ def write_figures(out: Path, result: Any, *, animate: bool, prefix: str = "") ->
         written.append(plot.animate_run(grid, flo, result.positions, result.names,
                                         result.radius, result.planning_body_radius,
                                         out / f"{prefix}run.gif", t=result.t,
+                                        headings=result.headings,
                                         max_frames=GIF_FRAMES, **common))
     return written
 
@@ -148,8 +149,12 @@ def run(args: argparse.Namespace) -> int:
     # Fail on an infeasible scenario before creating any output directory; the run
     # starts from the same setup (maps computed once).
     setup = check_feasible(scenario)
-    names = (FILES + ("scenario.toml",) + (("run.gif",) if args.animate else ())
-             + ((CSV,) if csv else ()))
+    animation = ()
+    if args.animate:
+        from formopt.plot import animation_suffix  # MP4 with ffmpeg, else GIF
+
+        animation = (f"run{animation_suffix()}",)
+    names = (*FILES, "scenario.toml", *animation, *((CSV,) if csv else ()))
     # Checked, created and locked before simulating; outputs are staged and moved in
     # at the end (commit), so a failed or killed run leaves the folder as it was.
     out = open_output_dir(args.out, names, args.force) if args.out is not None else None
