@@ -46,7 +46,7 @@ def test_formation_guide_documents_exactly_the_accepted_keys() -> None:
 
 def test_scenario_guide_documents_exactly_the_accepted_keys() -> None:
     md = (GUIDE / "scenarios.md").read_text(encoding="utf-8")
-    tables = {"planner", "disturbance", "sensor", "robot", "certify"}
+    tables = {"planner", "disturbance", "sensor", "robot", "certify", "controller"}
     # Tables documented on their own theory page; the guide links to each.
     elsewhere = {"formation_motion"}
     for table in elsewhere & set(scenario_mod._TOP_KEYS):
@@ -60,6 +60,7 @@ def test_scenario_guide_documents_exactly_the_accepted_keys() -> None:
     assert _table_keys(md, "`[sensor]`") == set(scenario_mod._SENSOR_KEYS)
     assert _table_keys(md, "`[robot]`") == set(scenario_mod._ROBOT_KEYS)
     assert _table_keys(md, "`[certify]`") == set(scenario_mod._CERTIFY_KEYS)
+    assert _table_keys(md, "`[controller]`") == set(scenario_mod._CONTROLLER_KEYS)
 
 
 @pytest.mark.parametrize("name, radii", [

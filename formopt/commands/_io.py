@@ -35,6 +35,7 @@ from typing import Any
 from formopt.exceptions import FormoptError
 
 __all__ = [
+    "lock_directory",
     "MANIFEST",
     "OutputDir",
     "atomic_output",
@@ -301,6 +302,33 @@ def _check_manifests(out: Path, subdirs: Iterable[Path]) -> None:
                                f"manifest; pass --force to overwrite it") from None
 
 
+
+def lock_directory(path: Path) -> int:
+    """Create ``path`` and hold an exclusive ``flock`` on it; returns the descriptor.
+
+    One writer per output folder: a second formopt process is refused at once rather
+    than interleaving its files (or rows) with the first's. The lock ends with the
+    descriptor (``os.close``) or the process.
+
+    Raises
+    ------
+    FormoptError
+        The folder cannot be created, or another process holds it.
+    """
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as exc:
+        raise FormoptError(f"--out: cannot create directory {path} "
+                           f"({exc.strerror or exc})") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise FormoptError(f"--out: {path} is being written by another formopt "
+                           f"process; wait for it or choose another folder") from None
+    return fd
+
 class OutputDir:
     """An output directory being written: locked, staged, committed at the end.
 
@@ -317,19 +345,7 @@ class OutputDir:
         self.staging = path
 
     def _open(self) -> None:
-        try:
-            self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
-        except OSError as exc:
-            raise FormoptError(f"--out: cannot create directory {self.path} "
-                               f"({exc.strerror or exc})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise FormoptError(f"--out: {self.path} is being written by another formopt "
-                               f"process; wait for it or choose another folder") from None
-        self._lock_fd = fd
+        self._lock_fd = lock_directory(self.path)
         _OPEN.append(self)
         self._remove_stale_staging()
         try:

@@ -10,7 +10,6 @@ leaves half a row (a torn last line is cut on the next start), and no row is wri
 from __future__ import annotations
 
 import csv
-import fcntl
 import hashlib
 import io
 import json
@@ -20,7 +19,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from formopt.commands._io import output_dir, record_outputs, to_json
+from formopt.commands._io import lock_directory, output_dir, record_outputs, to_json
 from formopt.exceptions import FormoptError
 
 __all__ = ["SUMMARY_COLUMNS", "ROBOT_FIELDS", "columns", "flatten", "fingerprint", "Store",
@@ -142,19 +141,7 @@ class Store:
         """Create DIR and hold an exclusive flock on it: one writer, or rows could double."""
         if self.out.exists() and not self.out.is_dir():
             raise FormoptError(f"--out: {self.out} exists and is not a directory")
-        try:
-            self.out.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.out, os.O_RDONLY | os.O_DIRECTORY)
-        except OSError as exc:
-            raise FormoptError(f"--out: cannot create directory {self.out} "
-                               f"({exc.strerror or exc})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise FormoptError(f"--out: {self.out} is being written by another formopt "
-                               f"process; wait for it or choose another folder") from None
-        self._lock_fd = fd
+        self._lock_fd = lock_directory(self.out)
 
     def close(self) -> None:
         """Release the directory (idempotent)."""
