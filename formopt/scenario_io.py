@@ -151,6 +151,8 @@ def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
     out["certify"] = {"method": sc.certify_method}
     if sc.controller_period_s is not None:
         out["controller"] = {"period_s": sc.controller_period_s}
+    if sc.formation_motion is not None:
+        out["formation_motion"] = sc.formation_motion.to_dict()
     return _clean(out)
 
 
@@ -164,8 +166,16 @@ def scenario_to_toml(scenario: Scenario) -> str:
 
 
 def scenario_sha256(scenario: Scenario) -> str:
-    """SHA-256 of :func:`scenario_to_toml` (the ``scenario_sha256`` of ``summary.json``)."""
-    return hashlib.sha256(scenario_to_toml(scenario).encode("utf-8")).hexdigest()
+    """The ``scenario_sha256`` of ``summary.json`` (and a sweep run's key).
+
+    SHA-256 of the resolved scenario with the map named by its cells' SHA-256 instead of
+    its path, so that the same scenario hashes alike in every checkout and on every
+    machine, and a changed map changes the hash.
+    """
+    data = scenario_to_mapping(scenario)
+    data.pop("map", None)
+    text = f"{_SHA_PREFIX}{grid_sha256(scenario.grid)}\n" + dumps_toml(data)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def scenario_from_toml(text: str, *, grid: OccupancyGrid | None = None,
