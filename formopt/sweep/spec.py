@@ -21,7 +21,6 @@ Every key and value is checked before anything runs; errors name the key.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
 import math
 import tomllib
@@ -35,7 +34,13 @@ import numpy as np
 from formopt.exceptions import FormoptError
 from formopt.grid import OccupancyGrid
 from formopt.scenario import Scenario, load_scenario
-from formopt.scenario_io import grid_sha256, scenario_to_mapping, scenario_to_toml, vary
+from formopt.scenario_io import (
+    grid_sha256,
+    scenario_sha256,
+    scenario_to_mapping,
+    scenario_to_toml,
+    vary,
+)
 
 __all__ = ["SweepError", "Distribution", "SweepSpec", "Run", "load_spec", "spec_from_mapping",
            "expand", "DISTRIBUTIONS"]
@@ -148,8 +153,7 @@ class SweepSpec:
         return {
             "file": None if self.source is None else str(Path(self.source).resolve()),
             "scenario": self.scenario_file,
-            "base_scenario_sha256": hashlib.sha256(
-                scenario_to_toml(self.base).encode()).hexdigest(),
+            "base_scenario_sha256": scenario_sha256(self.base),
             "repeats": self.repeats,
             "grid": {k: list(v) for k, v in self.grid},
             "sample": None if not self.sample else {
@@ -347,7 +351,7 @@ def expand(spec: SweepSpec | str | Path) -> list[Run]:
             sc = dataclasses.replace(
                 point, disturbance=dataclasses.replace(point.disturbance, seed=seed))
             text = scenario_to_toml(sc)
-            sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+            sha = scenario_sha256(sc)
             if sha[:RUN_ID_CHARS] in seen:
                 continue
             seen.add(sha[:RUN_ID_CHARS])
