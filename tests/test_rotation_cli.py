@@ -42,6 +42,17 @@ def test_corridor_turn_rotating_reaches_the_goal_certified(tmp_path, capsys):
         assert r["max_deviation"] <= r["certified_radius"] + 1e-9
     for name in ("poses.png", "heading_scale.png", "deviation.png"):
         assert (out / name).stat().st_size > 0
+    # Reproducible like every run folder: the resolved scenario (motion included) with the
+    # summary's hash, committed through the manifest; the rerun refuses nothing it wrote.
+    from formopt.scenario import load_scenario
+    from formopt.scenario_io import scenario_sha256
+
+    again = load_scenario(out / "scenario.toml")
+    assert again.formation_motion == load_scenario(EXAMPLES / "corridor_turn.toml").formation_motion
+    assert summary["scenario_sha256"] == scenario_sha256(again)
+    manifest = json.loads((out / ".formopt-manifest.json").read_text())
+    assert manifest["complete"] and "scenario.toml" in manifest["files"]
+    assert not list(out.glob(".formopt-staging-*"))
 
 
 def test_corridor_turn_fixed_shape_is_not_connected(tmp_path, capsys):

@@ -169,8 +169,6 @@ def run_scenario(setup: RotatingSetup) -> tuple[RotatingRun, dict]:
 def write_outputs(out: Path, setup: RotatingSetup, run: RotatingRun, summary: dict
                   ) -> list[Path]:
     """``trajectory.npz``, ``summary.json`` and the figures (:data:`FILES`) in ``out``."""
-    from formopt.commands._io import record_outputs
-
     cert = setup.cert
     traj = out / "trajectory.npz"
     np.savez_compressed(traj, t=run.t, positions=run.positions,
@@ -181,9 +179,7 @@ def write_outputs(out: Path, setup: RotatingSetup, run: RotatingRun, summary: di
                         plan_values=run.values, solve_s=run.solve_s)
     summ = out / "summary.json"
     summ.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    paths = [traj, summ, *_figures(out, setup, run)]
-    record_outputs(paths)
-    return paths
+    return [traj, summ, *_figures(out, setup, run)]
 
 
 def _figures(out: Path, setup: RotatingSetup, run: RotatingRun) -> list[Path]:
@@ -231,7 +227,9 @@ def _figures(out: Path, setup: RotatingSetup, run: RotatingRun) -> list[Path]:
 
 def run_cli(args: Any, scenario: Any) -> int:
     """``formopt run`` of a moving-formation scenario (called by formopt.commands.run)."""
-    from formopt.commands._io import output_dir, print_json
+    from formopt import __version__
+    from formopt.commands._io import open_output_dir, print_json
+    from formopt.scenario_io import scenario_sha256, write_scenario
 
     if getattr(args, "planner", None) not in (None, "discrete"):
         raise ScenarioError(f"--planner {args.planner}: only the discrete planner supports a "
@@ -239,10 +237,16 @@ def run_cli(args: Any, scenario: Any) -> int:
     if getattr(args, "animate", False):
         raise ScenarioError("--animate is not supported with a moving formation yet")
     setup = rotating_setup(scenario)  # refuses before any output directory exists
-    out = output_dir(args.out, FILES, args.force) if args.out else None
+    # Locked and staged like every run folder: committed (manifest last) at the end.
+    out = (open_output_dir(args.out, (*FILES, "scenario.toml"), args.force)
+           if args.out else None)
     run, summary = run_scenario(setup)
-    summary["scenario"] = str(args.scenario)
-    written = write_outputs(out, setup, run, summary) if out else []
+    summary.update(formopt_version=__version__, seed=int(scenario.disturbance.seed),
+                   scenario_sha256=scenario_sha256(scenario), scenario=str(args.scenario))
+    if out:
+        write_outputs(out.staging, setup, run, summary)
+        write_scenario(out.staging / "scenario.toml", scenario)
+    written = out.commit() if out else []
     if args.json:
         print_json(summary)
     else:
@@ -255,13 +259,13 @@ def run_cli(args: Any, scenario: Any) -> int:
               f"deg, scale {s['min']:.2f}..{s['max']:.2f}; solve ms median "
               f"{summary['solve_ms']['median']:.1f}")
         if written:
-            print(f"wrote {len(written)} files to {out}")
+            print(f"wrote {len(written)} files to {out.path}")
     return 0
 
 
 def flo_cli(args: Any, scenario: Any) -> int:
     """``formopt flo SCENARIO.toml --heading DEG`` / ``--all-headings --out flo.npz``."""
-    from formopt.commands._io import output_path, print_json
+    from formopt.commands._io import atomic_output, output_path, print_json
 
     if not is_moving(scenario):
         raise ScenarioError("flo: --heading/--all-headings need a scenario whose "
@@ -276,11 +280,12 @@ def flo_cli(args: Any, scenario: Any) -> int:
     lifted, m = setup.lifted, scenario.formation_motion
     grid = lifted.grid
     if args.all_headings:
-        np.savez_compressed(out, flo=lifted.blocked,
-                            heading_edges_deg=np.degrees(lifted.heading_edges),
-                            scale_edges=lifted.scale_edges, occupied=grid.occupied,
-                            resolution=np.float64(grid.resolution_m),
-                            origin=np.asarray(grid.origin_xy, dtype=float))
+        with atomic_output(out, args.force) as tmp:
+            np.savez_compressed(tmp, flo=lifted.blocked,
+                                heading_edges_deg=np.degrees(lifted.heading_edges),
+                                scale_edges=lifted.scale_edges, occupied=grid.occupied,
+                                resolution=np.float64(grid.resolution_m),
+                                origin=np.asarray(grid.origin_xy, dtype=float))
         blocked = lifted.blocked
     else:
         theta = math.radians(args.heading) if args.heading is not None else m.start_heading
@@ -292,14 +297,17 @@ def flo_cli(args: Any, scenario: Any) -> int:
         for lv, k in bins:
             blocked |= lifted.blocked[lv, k]
         if out is not None and out.suffix.lower() == ".npz":
-            np.savez_compressed(out, flo=blocked, occupied=grid.occupied,
-                                resolution=np.float64(grid.resolution_m),
-                                origin=np.asarray(grid.origin_xy, dtype=float))
+            with atomic_output(out, args.force) as tmp:
+                np.savez_compressed(tmp, flo=blocked, occupied=grid.occupied,
+                                    resolution=np.float64(grid.resolution_m),
+                                    origin=np.asarray(grid.origin_xy, dtype=float))
         elif out is not None:
             from formopt.plot import plot_flo, save
 
-            save(plot_flo(grid, blocked, title=f"lifted FLO, heading {args.heading:g} deg "
-                          "bin"), out)
+            heading = math.degrees(theta)
+            with atomic_output(out, args.force) as tmp:
+                save(plot_flo(grid, blocked, title=f"lifted FLO, heading {heading:g} deg "
+                              "bin"), tmp)
     cells = int(blocked.sum())
     if args.json:
         print_json({"rows": grid.rows, "cols": grid.cols, "flo_cells": cells,
