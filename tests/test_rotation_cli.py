@@ -94,3 +94,11 @@ def test_flo_heading_slice_and_all_headings(tmp_path, capsys):
     assert np.array_equal(np.load(one)["flo"], lifted[0, 9])
     assert main(["flo", sc, "--all-headings"]) == 2
     assert "expected --out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--animate", "--csv"])
+def test_unsupported_run_flags_with_a_moving_formation_exit_2(tmp_path, capsys, flag):
+    out = tmp_path / "run"
+    assert main(["run", str(EXAMPLES / "corridor_turn.toml"), "--out", str(out), flag]) == 2
+    assert f"{flag} is not supported" in capsys.readouterr().err
+    assert not out.exists()

@@ -236,6 +236,8 @@ def run_cli(args: Any, scenario: Any) -> int:
                             "moving formation")
     if getattr(args, "animate", False):
         raise ScenarioError("--animate is not supported with a moving formation yet")
+    if getattr(args, "csv", False):
+        raise ScenarioError("--csv is not supported with a moving formation yet")
     setup = rotating_setup(scenario)  # refuses before any output directory exists
     # Locked and staged like every run folder: committed (manifest last) at the end.
     out = (open_output_dir(args.out, (*FILES, "scenario.toml"), args.force)
