@@ -35,6 +35,7 @@ from typing import Any
 from formopt.exceptions import FormoptError
 
 __all__ = [
+    "write_atomic",
     "lock_directory",
     "MANIFEST",
     "OutputDir",
@@ -156,7 +157,7 @@ def _write_manifest(directory: Path, files: Mapping[str, str], pending: Mapping[
     data = {_MANIFEST_TAG: 1, "complete": complete, "files": dict(sorted(files.items()))}
     if pending:
         data["pending"] = dict(sorted(pending.items()))
-    _write_atomic(directory / MANIFEST, json.dumps(data, indent=1).encode() + b"\n")
+    write_atomic(directory / MANIFEST, json.dumps(data, indent=1).encode() + b"\n")
 
 
 def _ours(path: Path) -> bool:
@@ -176,10 +177,19 @@ def _tmp_name(final: Path) -> Path:
     return Path(tmp)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes, *, durable: bool = False) -> None:
+    """Write ``data`` to a fresh temporary beside ``path``, then rename it into place.
+
+    A reader never sees half a file; ``durable`` also fsyncs it before the rename. On any
+    error the temporary is removed and ``path`` is left as it was.
+    """
     tmp = _tmp_name(path)
     try:
-        tmp.write_bytes(data)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:

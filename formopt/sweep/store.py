@@ -19,7 +19,13 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from formopt.commands._io import lock_directory, output_dir, record_outputs, to_json
+from formopt.commands._io import (
+    lock_directory,
+    output_dir,
+    record_outputs,
+    to_json,
+    write_atomic,
+)
 from formopt.exceptions import FormoptError
 
 __all__ = ["SUMMARY_COLUMNS", "ROBOT_FIELDS", "columns", "flatten", "fingerprint", "Store",
@@ -83,14 +89,8 @@ def atomic_write(path: Path, data: bytes | str, *, durable: bool = False) -> Pat
     leaves them whole (rename), only a power cut could lose them while their row (fsynced,
     the commit point) survives.
     """
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(raw)
-        if durable:
-            fh.flush()
-            os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, data.encode("utf-8") if isinstance(data, str) else data,
+                 durable=durable)
     return path
 
 
